@@ -1,0 +1,29 @@
+"""Test configuration: float64 on, and one helper to reach the shared reference data."""
+
+from __future__ import annotations
+
+import os
+
+import jax
+import pytest
+
+jax.config.update("jax_enable_x64", True)
+
+from jaxlips.shared_data import shared_path  # noqa: E402
+
+
+def _need_shared(*parts: str):
+    """Path to a shared file; a missing file skips the test locally and fails it under CI=true."""
+    path = shared_path(*parts)
+    if not path.exists():
+        msg = f"shared data missing: {path} (set $JAXLIPS_SHARED or place shared/ beside the repo)"
+        if os.environ.get("CI", "").lower() in {"1", "true", "yes"}:
+            pytest.fail(msg)
+        pytest.skip(msg)
+    return path
+
+
+@pytest.fixture
+def shared():
+    """``shared("reference", "niftysim", "models", "x.xml")`` -> Path, see ``_need_shared``."""
+    return _need_shared
