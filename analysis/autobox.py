@@ -1,0 +1,314 @@
+"""``--box auto``: find the mouth corners without a hand-drawn box, offline.
+
+Two ways to find the mouth, both ending in the same *mouth-line* detector:
+
+* **Whole face** (``method="face"``): OpenCV's frontal-face Haar cascade (shipped with
+  opencv-contrib) finds the face; the mouth is searched in its lower part (rows 0.6-1.0 of the
+  face box, columns 0.15-0.85), with a prior on the row (0.8 of the face height).
+* **Close-up** (``method="lips"``): when no frontal face is found anywhere in the scanned frames
+  (the paper's set-up, the TaL lip camera, rendered mouths) the whole frame is searched.
+
+Mouth line. At rest the lips meet along a thin, dark, roughly horizontal line whose ends are the
+mouth corners. In the grey image (blurred a little) a morphological *black-hat* with a vertical
+line element about 0.15 expected mouth widths long responds to dark structures thinner than that
+in y, whatever the skin, lip or lighting level. The row with the strongest response across the
+expected mouth centre (times the row prior) is the mouth line; along a band around it, the
+columns whose response exceeds ``EDGE_FRACTION`` of the central response, followed from the
+centre outwards across gaps of up to 1/25 of the expected mouth width, end at the corners.
+
+Rest frames. Up to ``SAMPLES`` frames spread over the first ``SCAN_S`` seconds are examined. The
+mouth is taken at rest in the frames whose box is least dark (highest dark level, see
+:mod:`analysis.threshold`) -- the more closed half, at most 9, and within 30 % of the observed
+range of dark levels from the least dark frame -- and the corners and row are the
+medians over those frames. The frames used are reported. For a file in which no face is found in
+the first seconds, the rest of the file (up to ``SCAN_MAX_S``) is scanned for a face before the
+close-up search is tried on the first frames.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from ._errors import AnalysisError
+from .roi import Box, box_from_corners
+from .threshold import dark_level
+from .video import Frame, is_path, iter_frames, probe
+
+__all__ = ["AutoBox", "MouthLine", "find_mouth_line", "find_face", "find_mouth_box", "auto_box"]
+
+SCAN_S = 3.0
+SCAN_FRAMES = 180
+SCAN_MAX_S = 30.0
+SAMPLES = 12
+EDGE_FRACTION = 0.6
+MIN_FACE = 0.2
+
+
+@dataclass(frozen=True)
+class MouthLine:
+    """Mouth corners ``x_left, x_right`` (pixel edges), line row ``y`` (px) and its contrast
+    (black-hat grey levels at the centre) in one frame."""
+
+    x_left: float
+    x_right: float
+    y: float
+    contrast: float
+
+    @property
+    def width(self) -> float:
+        return self.x_right - self.x_left
+
+
+@dataclass(frozen=True)
+class AutoBox:
+    """The box chosen by ``--box auto``: ``method`` ("face" or "lips"), the indices of the rest
+    frames whose corners were used, how many frames were examined, and the median face box."""
+
+    box: Box
+    method: str
+    frames: tuple[int, ...]
+    examined: int
+    face: tuple[int, int, int, int] | None = None
+
+    def describe(self) -> str:
+        used = ",".join(str(i) for i in self.frames)
+        how = "frontal face, then mouth line" if self.method == "face" else "mouth line of a close-up"
+        return f"auto box {self.box} ({how}; rest frames {used} of {self.examined} examined)"
+
+
+_CASCADE: cv2.CascadeClassifier | None = None
+
+
+def _cascade() -> cv2.CascadeClassifier:
+    global _CASCADE
+    if _CASCADE is None:
+        path = os.path.join(cv2.data.haarcascades, "haarcascade_frontalface_default.xml")
+        c = cv2.CascadeClassifier(path)
+        if c.empty():
+            raise AnalysisError(f"cannot load OpenCV's face cascade {path}")
+        _CASCADE = c
+    return _CASCADE
+
+
+def find_face(grey: np.ndarray) -> tuple[int, int, int, int] | None:
+    """The largest frontal face (x, y, w, h) in a grey frame, at least 0.2 of its shorter side."""
+    h, w = grey.shape
+    s = min(1.0, 480.0 / w)
+    small = cv2.resize(grey, None, fx=s, fy=s, interpolation=cv2.INTER_AREA) if s < 1 else grey
+    side = int(MIN_FACE * min(small.shape))
+    faces = _cascade().detectMultiScale(small, scaleFactor=1.1, minNeighbors=5, minSize=(side, side))
+    if len(faces) == 0:
+        return None
+    fx, fy, fw, fh = max((tuple(f) for f in faces), key=lambda f: f[2] * f[3])
+    return (int(fx / s), int(fy / s), int(fw / s), int(fh / s))
+
+
+def find_mouth_line(
+    grey: np.ndarray,
+    expected_width: float,
+    *,
+    centre_x: float | None = None,
+    row_prior: tuple[float, float] | None = None,
+) -> MouthLine | None:
+    """The mouth line in a grey image (H, W) uint8, or None (see the module docstring).
+
+    ``expected_width``: rough mouth width in px (sets the element sizes); ``centre_x``: expected
+    mouth centre column (default the image centre); ``row_prior``: (row, sigma) in px of a
+    Gaussian prior on the line's row (default none).
+    """
+    h, w = grey.shape
+    s = min(1.0, 200.0 / max(expected_width, 1.0))  # analyse at <= 200 px per mouth width
+    g = cv2.resize(grey, None, fx=s, fy=s, interpolation=cv2.INTER_AREA) if s < 1 else grey
+    ew = expected_width * s
+    cx = (w / 2.0 if centre_x is None else centre_x) * s
+    hh, ww = g.shape
+    g = cv2.GaussianBlur(g, (0, 0), max(0.7, ew / 150.0))
+    ln = max(5, int(round(0.15 * ew)) | 1)
+    bh = cv2.morphologyEx(g, cv2.MORPH_BLACKHAT, cv2.getStructuringElement(cv2.MORPH_RECT, (1, ln)))
+    bh = bh.astype(np.float32)
+    c0, c1 = int(max(0, cx - ew / 4)), int(min(ww, cx + ew / 4 + 1))
+    if c1 - c0 < 3:
+        return None
+    prof = bh[:, c0:c1].sum(axis=1)
+    if row_prior is not None:
+        rows = np.arange(hh, dtype=np.float32)
+        prof = prof * np.exp(-0.5 * ((rows - row_prior[0] * s) / max(row_prior[1] * s, 1.0)) ** 2)
+    r = int(np.argmax(prof))
+    half = max(1, ln // 2)
+    band = bh[max(0, r - half) : r + half + 1].max(axis=0)
+    k = max(1, int(round(ew / 40)))
+    band = np.convolve(band, np.ones(k) / k, mode="same")
+    centre = band[int(max(0, cx - ew / 6)) : int(min(ww, cx + ew / 6 + 1))]
+    if centre.size == 0:
+        return None
+    ref = float(np.median(centre))
+    if ref < 3.0:  # no dark line at all
+        return None
+    on = band > EDGE_FRACTION * ref
+    gap = max(1, int(round(ew / 25)))
+    start = int(round(cx))
+    if not on[min(start, ww - 1)]:
+        idx = np.nonzero(on)[0]
+        if idx.size == 0:
+            return None
+        start = int(idx[np.argmin(np.abs(idx - cx))])
+    left = right = start
+    i = start
+    while i > 0:
+        j = i - 1
+        while j >= 0 and not on[j] and i - j <= gap:
+            j -= 1
+        if j < 0 or not on[j]:
+            break
+        left = i = j
+    i = start
+    while i < ww - 1:
+        j = i + 1
+        while j < ww and not on[j] and j - i <= gap:
+            j += 1
+        if j >= ww or not on[j]:
+            break
+        right = i = j
+    return MouthLine(left / s, (right + 1) / s, (r + 0.5) / s, ref)
+
+
+def _face_line(grey: np.ndarray, face: tuple[int, int, int, int]) -> MouthLine | None:
+    fx, fy, fw, fh = face
+    H, W = grey.shape
+    x0, x1 = max(0, int(fx + 0.15 * fw)), min(W, int(fx + 0.85 * fw))
+    y0, y1 = max(0, int(fy + 0.6 * fh)), min(H, int(fy + 1.0 * fh))
+    if x1 - x0 < 8 or y1 - y0 < 8:
+        return None
+    line = find_mouth_line(
+        grey[y0:y1, x0:x1],
+        0.35 * fw,
+        centre_x=fx + 0.5 * fw - x0,
+        row_prior=(fy + 0.8 * fh - y0, 0.07 * fh),
+    )
+    if line is None or line.width < 0.12 * fw:
+        return None
+    return MouthLine(line.x_left + x0, line.x_right + x0, line.y + y0, line.contrast)
+
+
+def _lips_line(grey: np.ndarray) -> MouthLine | None:
+    H, W = grey.shape
+    line = find_mouth_line(grey, 0.6 * W, row_prior=(H / 2.0, 0.25 * H))
+    if line is None or line.width < 0.2 * W:
+        return None
+    return line
+
+
+def _choose(
+    found: Sequence[tuple[int, np.ndarray, MouthLine]], shape: tuple[int, int]
+) -> tuple[Box, tuple[int, ...]]:
+    """Median box over the rest frames (least dark inside the provisional box)."""
+    H, W = shape
+    lines = np.array([[ln.x_left, ln.x_right, ln.y] for _, _, ln in found])
+    l, r, y = np.median(lines, axis=0)
+    box = box_from_corners(l, r, y, W, H)
+    k = max(1.0, 5e-4 * box.w * box.w)
+    level = np.array([dark_level(box.crop(g), k) for _, g, _ in found])
+    order = np.argsort(-level, kind="stable")
+    # the more closed half, and no more than 30 % of the observed range below the most closed
+    n_rest = int(min(9, max(1, (len(found) + 1) // 2)))
+    near = level >= level.max() - 0.3 * (level.max() - level.min())
+    rest = sorted(i for i in order[:n_rest].tolist() if near[i]) or [int(order[0])]
+    l, r, y = np.median(lines[rest], axis=0)
+    return box_from_corners(l, r, y, W, H), tuple(int(found[i][0]) for i in rest)
+
+
+def find_mouth_box(frames: Iterable[Frame], *, faces_only: bool = False) -> AutoBox | None:
+    """The auto box from a (bounded) set of frames, or None if no mouth is found in them.
+
+    Tries the face route on every frame; it is taken if at least 2 frames and a third of them
+    show a face with a mouth line. Otherwise tries the close-up route (unless ``faces_only``).
+    """
+    frames = list(frames)
+    if not frames:
+        return None
+    greys = [(f.index, cv2.cvtColor(f.image, cv2.COLOR_BGR2GRAY)) for f in frames]
+    shape = greys[0][1].shape
+    with_face = []
+    face_boxes = []
+    for i, g in greys:
+        face = find_face(g)
+        if face is None:
+            continue
+        line = _face_line(g, face)
+        if line is not None:
+            with_face.append((i, g, line))
+            face_boxes.append(face)
+    if len(with_face) >= max(2, len(greys) // 3):
+        box, used = _choose(with_face, shape)
+        face = tuple(int(v) for v in np.median(np.array(face_boxes), axis=0))
+        return AutoBox(box, "face", used, len(greys), face)
+    if faces_only:
+        return None
+    lips = [(i, g, ln) for i, g in greys if (ln := _lips_line(g)) is not None]
+    if len(lips) < max(1, len(greys) // 3):
+        return None
+    # a close-up mouth stays put: drop frames whose line is far from the median one
+    med = np.median(np.array([[ln.x_left, ln.x_right, ln.y] for _, _, ln in lips]), axis=0)
+    tol = 0.25 * (med[1] - med[0])
+    lips = [(i, g, ln) for i, g, ln in lips
+            if abs(ln.x_left - med[0]) < tol and abs(ln.x_right - med[1]) < tol and abs(ln.y - med[2]) < tol]
+    if not lips:
+        return None
+    box, used = _choose(lips, shape)
+    return AutoBox(box, "lips", used, len(greys), None)
+
+
+def sample_frames(frames: Iterable[Frame], keep: int, until_t: float, until_n: int) -> list[Frame]:
+    """Up to ``keep`` frames spread evenly over the first ``until_t`` s / ``until_n`` frames.
+
+    Bounded memory: keeps every ``stride``-th frame and doubles the stride when the list fills.
+    """
+    kept: list[Frame] = []
+    stride = 1
+    for f in frames:
+        if f.t > until_t or f.index >= until_n:
+            break
+        if f.index % stride == 0:
+            kept.append(f)
+            if len(kept) >= 2 * keep:
+                kept = kept[::2]
+                stride *= 2
+    if len(kept) <= keep:
+        return kept
+    pick = np.unique(np.linspace(0, len(kept) - 1, keep).round().astype(int))
+    return [kept[i] for i in pick]
+
+
+def auto_box(
+    source: str | os.PathLike | Iterable[object] | Sequence[Frame],
+    *,
+    fps: float | None = None,
+    channel_order: str = "bgr",
+) -> AutoBox:
+    """Find the mouth box of a video file or of a re-iterable frame source; AnalysisError if none.
+
+    For a one-shot iterator pass its first frames as a list instead (see ``pipeline.extract``).
+    """
+    head = sample_frames(iter_frames(source, fps=fps, channel_order=channel_order), SAMPLES, SCAN_S, SCAN_FRAMES)
+    found = find_mouth_box(head, faces_only=True)
+    if found is None and is_path(source):
+        later = iter_frames(source)
+        info = probe(source)
+        n = info.frame_count if info.frame_count > 0 else 10**9
+        rest = (f for f in later if f.t > SCAN_S or f.index >= SCAN_FRAMES)
+        sample = sample_frames(rest, 2 * SAMPLES, SCAN_MAX_S, min(n, 10**9))
+        found = find_mouth_box(sample, faces_only=True)
+    if found is None:
+        found = find_mouth_box(head)
+    if found is None:
+        last = head[-1].index if head else 0
+        raise AnalysisError(
+            f"--box auto found no mouth (no frontal face with a mouth line, and no mouth line of a "
+            f"lip close-up in frames 0-{last}); give the box by hand: --box x,y,w,h"
+        )
+    return found

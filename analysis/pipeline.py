@@ -1,0 +1,252 @@
+"""The whole analysis of one video: frames in, :class:`~analysis.curves.Curves` out, streamed.
+
+Per frame: crop the box, preprocess at the work scale (grey, teeth, median blur), threshold,
+top-level contours, metrics, tracking. Memory is bounded: besides the per-frame numbers that make
+up the result, only the automatic threshold's calibration window (at most ``CALIBRATION_FRAMES``
+small work-scale grey images) and, for ``box="auto"`` on a one-shot iterator, its first
+``SCAN_FRAMES`` frames are held.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from ._errors import AnalysisError
+from .autobox import SCAN_FRAMES, SCAN_S, AutoBox, sample_frames, auto_box, find_mouth_box, SAMPLES
+from .curves import Curves
+from .metrics import measure_openings
+from .roi import Box, parse_box
+from .segment import CANONICAL_WIDTH, MIN_AREA, Segmentation, dark_mask, find_openings, make_segmentation, preprocess
+from .threshold import CALIBRATION_FRAMES, CALIBRATION_S, ThresholdChoice, auto_threshold, dark_level
+from .tracking import Event, TrackState, track_step
+from .video import Frame, is_path, iter_frames
+
+__all__ = ["FrameResult", "extract", "resolve_box"]
+
+_NO_IMAGE = np.zeros((0, 0, 3), dtype=np.uint8)
+
+
+@dataclass(frozen=True)
+class FrameResult:
+    """What ``on_frame`` receives for each analysed frame: its index and time (s), the box crop
+    at the work scale ``crop`` (work_h, work_w, 3) BGR uint8, the settings, the threshold, the
+    contours (work px, with pixel areas), the openings' metrics (k, 7) and their ids (k,)."""
+
+    index: int
+    t: float
+    crop: np.ndarray
+    seg: Segmentation
+    threshold: int
+    contours: list
+    openings: np.ndarray
+    ids: np.ndarray
+
+
+def _as_box(box: Box | Sequence[int] | str) -> Box | str:
+    if isinstance(box, Box):
+        return box
+    if isinstance(box, str):
+        return parse_box(box)
+    try:
+        x, y, w, h = (int(v) for v in box)
+    except (TypeError, ValueError):
+        raise AnalysisError(f"box must be 'auto', 'x,y,w,h' or four integers, not {box!r}") from None
+    return Box(x, y, w, h)
+
+
+def resolve_box(
+    source, box, *, fps: float | None, channel_order: str
+) -> tuple[Box, AutoBox | None, Iterator[Frame]]:
+    """The box to use (auto or given) and a fresh iterator over all frames of ``source``."""
+    b = _as_box(box)
+    if isinstance(b, Box):
+        return b, None, iter_frames(source, fps=fps, channel_order=channel_order)
+    rewindable = is_path(source) or isinstance(source, (Sequence, np.ndarray))
+    if rewindable:
+        found = auto_box(source, fps=fps, channel_order=channel_order)
+        return found.box, found, iter_frames(source, fps=fps, channel_order=channel_order)
+    frames = iter_frames(source, fps=fps, channel_order=channel_order)
+    head = []
+    for f in frames:
+        head.append(f)
+        if len(head) >= SCAN_FRAMES or f.t >= SCAN_S:
+            break
+    found = find_mouth_box(sample_frames(head, SAMPLES, SCAN_S, SCAN_FRAMES))
+    if found is None:
+        raise AnalysisError(
+            f"--box auto found no mouth in the first {len(head)} frames; give the box by hand"
+        )
+    return found.box, found, itertools.chain(head, frames)
+
+
+def extract(
+    source: str | os.PathLike | Iterable[object],
+    *,
+    box: Box | Sequence[int] | str = "auto",
+    threshold: int | str = "auto",
+    teeth: bool = False,
+    hull: bool = False,
+    work_width: int | None = CANONICAL_WIDTH,
+    min_area: float = MIN_AREA,
+    fps: float | None = None,
+    channel_order: str = "bgr",
+    progress=None,
+    on_frame: Callable[[FrameResult], None] | None = None,
+) -> Curves:
+    """Run the paper's pipeline on a video file or an iterable of frames; returns :class:`Curves`.
+
+    ``box``: ``"auto"``, ``"x,y,w,h"``, a :class:`Box` or 4 ints (input px; left/right edges on
+    the mouth corners). ``threshold``: ``"auto"`` (rule in :mod:`analysis.threshold`) or a grey
+    level 1-255 (dark = grey < threshold). ``teeth``, ``hull``: see :mod:`analysis.segment`.
+    ``work_width``: mouths wider than this are processed at this width (``None``: full
+    resolution). ``min_area``: smallest opening as a fraction of the squared mouth width.
+    ``fps``/``channel_order``: for iterables of bare arrays (see :func:`analysis.video.iter_frames`).
+    ``progress``: an object with ``update(n_done)`` and ``close()``. ``on_frame``: called with a
+    :class:`FrameResult` for every frame (for overlays).
+    """
+    fixed: int | None
+    if isinstance(threshold, str):
+        if threshold.strip().lower() == "auto":
+            fixed = None
+        else:
+            try:
+                fixed = int(threshold)
+            except ValueError:
+                raise AnalysisError(f"threshold must be 'auto' or a grey level 1-255, not {threshold!r}") from None
+    else:
+        fixed = int(threshold)
+    if fixed is not None and not (1 <= fixed <= 255):
+        raise AnalysisError(f"threshold must be a grey level from 1 to 255, not {fixed}")
+
+    the_box, found, frames = resolve_box(source, box, fps=fps, channel_order=channel_order)
+    frames = iter(frames)
+    first = next(frames, None)
+    if first is None:
+        raise AnalysisError("the video has no frames")
+    height, width = first.image.shape[:2]
+    the_box.check_inside(width, height)
+    seg = make_segmentation(the_box, teeth=teeth, hull=hull, work_width=work_width, min_area=min_area)
+    frames = itertools.chain([first], frames)
+
+    n_cal = CALIBRATION_FRAMES
+    rec_frame: list[int] = []
+    rec_t: list[float] = []
+    rec_sum: list[tuple] = []
+    all_ops: list[np.ndarray] = []
+    all_ids: list[np.ndarray] = []
+    events: list[Event] = []
+    state = TrackState()
+    done = 0
+
+    def analyse(f: Frame, grey: np.ndarray, thr: int, crop: np.ndarray | None = None) -> None:
+        nonlocal state, done
+        contours = find_openings(dark_mask(grey, thr), seg)
+        ops = measure_openings(contours, seg.work_width)
+        state, ids, ev = track_step(state, f.index, f.t, ops)
+        if ev:
+            events.extend(ev)
+        rec_frame.append(f.index)
+        rec_t.append(f.t)
+        if len(ops):
+            rec_sum.append((len(ops), ops[0, 0], ops[0, 1], ops[0, 2], ops[:, 0].sum()))
+        else:
+            rec_sum.append((0, 0.0, 0.0, 0.0, 0.0))
+        all_ops.append(ops)
+        all_ids.append(ids)
+        done += 1
+        if progress is not None:
+            progress.update(done)
+        if on_frame is not None:
+            if crop is None:
+                crop = work_crop(f)
+            on_frame(FrameResult(f.index, f.t, crop, seg, thr, contours, ops, ids))
+
+    def work_crop(f: Frame) -> np.ndarray:
+        c = the_box.crop(f.image)
+        if seg.scale != 1.0:
+            return cv2.resize(c, seg.work_size, interpolation=cv2.INTER_AREA)
+        return c.copy()
+
+    def preprocessed(f: Frame) -> np.ndarray:
+        if f.image.shape[:2] != (height, width):
+            raise AnalysisError(
+                f"frame {f.index} is {f.image.shape[1]}x{f.image.shape[0]}, the first was {width}x{height}"
+            )
+        return preprocess(the_box.crop(f.image), seg)
+
+    choice: ThresholdChoice
+    if fixed is None:
+        # bounded buffer: work-scale grey images (and work-scale crops if on_frame wants them)
+        buffered: list[tuple[Frame, np.ndarray, np.ndarray | None]] = []
+        t_end = first.t + CALIBRATION_S
+        for f in frames:
+            crop = work_crop(f) if on_frame is not None else None
+            buffered.append((Frame(f.index, f.t, _NO_IMAGE), preprocessed(f), crop))
+            if len(buffered) >= n_cal or f.t >= t_end:
+                break
+        levels = [dark_level(g, seg.min_area_px) for _, g, _ in buffered]
+        medians = [float(np.median(g)) for _, g, _ in buffered]
+        choice = auto_threshold(np.array(levels), np.array(medians))
+        for f, g, crop in buffered:
+            analyse(f, g, choice.value, crop)
+        buffered.clear()
+    else:
+        choice = ThresholdChoice(value=fixed, rule="fixed")
+    thr = choice.value
+    for f in frames:
+        analyse(f, preprocessed(f), thr)
+    if progress is not None:
+        progress.close()
+
+    s = np.array(rec_sum, dtype=float).reshape(-1, 5)
+    t = np.array(rec_t, dtype=float)
+    info = {
+        "source": os.fspath(source) if is_path(source) else type(source).__name__,
+        "frames": len(rec_frame),
+        "frame_size": [width, height],
+        "box": list(the_box.as_tuple()),
+        "box_source": "auto" if found is not None else "given",
+        "threshold": thr,
+        "threshold_rule": choice.rule,
+        "threshold_levels": {
+            "rest": choice.rest_level,
+            "cavity": choice.cavity_level,
+            "lip": choice.lip_level,
+            "calibration_frames": choice.frames,
+        },
+        "work_width": seg.work_width,
+        "scale": seg.scale,
+        "kernel": seg.kernel,
+        "min_area_px": seg.min_area_px,
+        "teeth": seg.teeth,
+        "hull": seg.hull,
+        "fps": float(1.0 / np.median(np.diff(t))) if t.size > 1 else float("nan"),
+    }
+    if found is not None:
+        info["auto_box"] = {
+            "method": found.method,
+            "rest_frames": list(found.frames),
+            "examined": found.examined,
+            "face": list(found.face) if found.face else None,
+        }
+    return Curves(
+        frame=np.array(rec_frame, dtype=np.int64),
+        t=t,
+        count=s[:, 0].astype(np.int64),
+        area=s[:, 1],
+        width=s[:, 2],
+        height=s[:, 3],
+        total_area=s[:, 4],
+        openings=tuple(all_ops),
+        ids=tuple(all_ids),
+        events=tuple(events),
+        box=the_box,
+        mouth_width_px=float(the_box.w),
+        info=info,
+    )

@@ -1,0 +1,90 @@
+"""The automatic binary threshold, one grey level per video.
+
+Rule (stated once here, reported by the CLI). The first frames of the video (``CALIBRATION_S``
+seconds, at most ``CALIBRATION_FRAMES`` frames) are preprocessed and kept, at the work scale, in a
+bounded buffer. For each of them two numbers are taken from the blurred grey box:
+
+* its *dark level* ``m_i``: the grey value of its ``k``-th darkest pixel, ``k`` = the minimum
+  opening area in pixels, i.e. the highest threshold at which that frame would show no opening of
+  the minimum size;
+* its median grey (lips and skin, which fill most of the box).
+
+With ``L`` = the median of the medians (the lip/skin level), ``R`` = the 90th percentile of the
+``m_i`` (how dark the mouth line is when the lips are closed) and ``C`` = the smallest ``m_i`` (the
+darkest cavity seen), the threshold is
+
+* ``T = (R + C) / 2`` when the window holds both closed and open frames (``R - C >= 0.15 L``);
+* otherwise ``T = min(C - 0.15 L, 0.35 L)`` (no frame of the window is called open unless it is
+  clearly darker than all of them; 0.35 L is the darkest cavity level seen on the test clips
+  relative to their lips), and at least 1.
+
+A pixel is *dark* (opening) when its blurred grey value is ``< T``.
+
+Why: a fixed fraction of the lip level does not separate closed from open mouths across videos:
+on the GRID clips (40 px mouths) the closed mouth line is ~0.6 L and the open cavity 0.35-0.45 L,
+while on the 60 fps TaL close-up the closed line is 0.3-0.45 L and the cavity 0-0.15 L. The
+midpoint between the closed and the open levels of the same video separates both (T ~ 70 on
+GRID speaker s1, ~ 23 on TaL).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "CALIBRATION_S",
+    "CALIBRATION_FRAMES",
+    "ThresholdChoice",
+    "dark_level",
+    "auto_threshold",
+]
+
+CALIBRATION_S = 3.0
+CALIBRATION_FRAMES = 180
+SPREAD = 0.15
+CAVITY = 0.35
+
+
+@dataclass(frozen=True)
+class ThresholdChoice:
+    """The threshold (grey level, dark < value) and the levels it came from (grey 0-255)."""
+
+    value: int
+    rule: str
+    rest_level: float = float("nan")
+    cavity_level: float = float("nan")
+    lip_level: float = float("nan")
+    frames: int = 0
+
+
+def dark_level(grey: np.ndarray, k: float) -> int:
+    """Grey value of the ``ceil(k)``-th darkest pixel of ``grey`` (uint8 array)."""
+    counts = np.bincount(grey.ravel(), minlength=256)
+    return int(np.searchsorted(np.cumsum(counts), max(1, int(np.ceil(k)))))
+
+
+def auto_threshold(dark_levels: np.ndarray, medians: np.ndarray) -> ThresholdChoice:
+    """The per-video threshold from calibration frames' dark levels and median greys (module rule)."""
+    m = np.asarray(dark_levels, dtype=float)
+    med = np.asarray(medians, dtype=float)
+    if m.size == 0:
+        raise ValueError("auto_threshold needs at least one calibration frame")
+    lip = float(np.median(med))
+    rest = float(np.percentile(m, 90))
+    cavity = float(m.min())
+    if rest - cavity >= SPREAD * lip:
+        t = 0.5 * (rest + cavity)
+        rule = "midpoint of the closed (p90) and darkest dark levels"
+    else:
+        t = min(cavity - SPREAD * lip, CAVITY * lip)
+        rule = "no open frame in the calibration window: below all its dark levels"
+    return ThresholdChoice(
+        value=int(max(1, round(t))),
+        rule=rule,
+        rest_level=rest,
+        cavity_level=cavity,
+        lip_level=lip,
+        frames=int(m.size),
+    )
