@@ -1,0 +1,86 @@
+"""``jaxlips niftysim``: run a NiftySim model file as NiftySim would and write the final displacements."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["add_parser", "run_niftysim", "compare_displacements"]
+
+
+def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    p = sub.add_parser(
+        "niftysim",
+        help="run a NiftySim XML model (H8, neo-Hookean) and write the final displacements",
+        description=(
+            "Run a NiftySim XML model with the TLED solver, with NiftySim's time conventions "
+            "(N = int(T/dt + 0.5), N + 1 updates), and write the final displacements as "
+            "'node ux uy uz' rows (0-based node ids, full precision)."
+        ),
+    )
+    p.add_argument("model", type=Path, help="NiftySim model file (.xml)")
+    p.add_argument("--out", type=Path, default=None, help="output file for the final displacements (default: none)")
+    p.add_argument(
+        "--dtype", choices=("float32", "float64"), default="float64",
+        help="floating-point precision (NiftySim itself runs float32; default float64)",
+    )
+    p.add_argument(
+        "--compare", type=Path, default=None, metavar="U_REF.txt",
+        help="a reference 'node ux uy uz' file (e.g. NiftySim's output) to report the difference to",
+    )
+    p.add_argument("--assembly", choices=("gather", "scatter"), default="gather", help="force assembly method")
+    p.set_defaults(func=run_niftysim)
+    return p
+
+
+def compare_displacements(u: np.ndarray, ref_path: Path) -> float:
+    """max |u − u_ref| / max |u_ref| against a ``node ux uy uz`` file."""
+    from ..errors import ModelFileError
+
+    try:
+        ref = np.loadtxt(ref_path, comments="#", ndmin=2)
+    except (OSError, ValueError) as exc:
+        raise ModelFileError(f"cannot read reference displacements {ref_path}: {exc}") from None
+    if ref.shape != (len(u), 4):
+        raise ModelFileError(f"{ref_path}: expected {len(u)} rows of 'node ux uy uz', found shape {ref.shape}")
+    order = np.argsort(ref[:, 0])
+    ref_u = ref[order, 1:]
+    scale = np.abs(ref_u).max()
+    return float(np.abs(u - ref_u).max() / (scale if scale > 0 else 1.0))
+
+
+def run_niftysim(args: argparse.Namespace) -> int:
+    import jax
+
+    if args.dtype == "float64":
+        jax.config.update("jax_enable_x64", True)
+    from ..tled import simulate
+    from .niftysim import read_niftysim, write_displacements
+
+    model_file = read_niftysim(args.model)
+    model = model_file.to_tled(dtype=np.dtype(args.dtype), assembly=args.assembly)
+    n = model_file.num_updates
+    print(
+        f"{args.model.name}: {len(model_file.nodes)} nodes, {len(model_file.elements)} H8 elements, "
+        f"dt = {model_file.dt:g} s, {n} updates ({args.dtype})",
+        file=sys.stderr,
+    )
+    t0 = time.perf_counter()
+    traj = simulate(model, n)
+    u = np.asarray(traj.u_final)
+    wall = time.perf_counter() - t0
+    rate = n * len(model_file.elements) / wall
+    print(f"done in {wall:.2f} s (compile included): {rate:.3g} element-steps/s", file=sys.stderr)
+    if args.out is not None:
+        write_displacements(
+            args.out, u, header=f"node ux uy uz  (0-based node ids; state after {n} updates, time={n * model_file.dt:g})"
+        )
+        print(f"wrote {args.out}", file=sys.stderr)
+    if args.compare is not None:
+        err = compare_displacements(u, args.compare)
+        print(f"max |u - u_ref| / max |u_ref| = {err:.3e}")
+    return 0
