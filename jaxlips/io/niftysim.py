@@ -268,7 +268,10 @@ def read_niftysim(path: str | os.PathLike) -> NiftySimModel:
             raise ModelFileError(f"{what}: {exc}") from None
         if ctype == "Gravity":
             g = _child_float(con, "AccelerationMagnitude", what)
-            dvec = _numbers((con.find("AccelerationDirection") or ET.Element("x")).text, f"{what} <AccelerationDirection>")
+            dir_el = con.find("AccelerationDirection")
+            if dir_el is None:
+                raise ModelFileError(f"{what}: <AccelerationDirection> is missing")
+            dvec = _numbers(dir_el.text, f"{what} <AccelerationDirection>")
             if dvec.size != 3:
                 raise ModelFileError(f"{what} <AccelerationDirection>: expected 3 numbers, found {dvec.size}")
             norm = np.linalg.norm(dvec)
