@@ -35,6 +35,7 @@ import cv2
 import numpy as np
 
 from ._errors import AnalysisError
+from .presence import box_colour
 from .roi import Box, box_from_corners
 from .threshold import dark_level
 from .video import Frame, is_path, iter_frames, probe
@@ -74,6 +75,8 @@ class AutoBox:
     frames: tuple[int, ...]
     examined: int
     face: tuple[int, int, int, int] | None = None
+    colour: tuple[float, float, float] | None = None
+    """median mean (Y, Cr, Cb) of the box over the rest frames (see :mod:`analysis.presence`)"""
 
     def describe(self) -> str:
         used = ",".join(str(i) for i in self.frames)
@@ -231,6 +234,12 @@ def find_mouth_box(frames: Iterable[Frame], *, faces_only: bool = False) -> Auto
     frames = list(frames)
     if not frames:
         return None
+    images = {f.index: f.image for f in frames}
+
+    def colour(box: Box, used: tuple[int, ...]) -> tuple[float, float, float]:
+        c = np.median(np.array([box_colour(box.crop(images[i])) for i in used]), axis=0)
+        return (float(c[0]), float(c[1]), float(c[2]))
+
     greys = [(f.index, cv2.cvtColor(f.image, cv2.COLOR_BGR2GRAY)) for f in frames]
     shape = greys[0][1].shape
     with_face = []
@@ -246,7 +255,7 @@ def find_mouth_box(frames: Iterable[Frame], *, faces_only: bool = False) -> Auto
     if len(with_face) >= max(2, len(greys) // 3):
         box, used = _choose(with_face, shape)
         face = tuple(int(v) for v in np.median(np.array(face_boxes), axis=0))
-        return AutoBox(box, "face", used, len(greys), face)
+        return AutoBox(box, "face", used, len(greys), face, colour(box, used))
     if faces_only:
         return None
     lips = [(i, g, ln) for i, g in greys if (ln := _lips_line(g)) is not None]
@@ -260,7 +269,7 @@ def find_mouth_box(frames: Iterable[Frame], *, faces_only: bool = False) -> Auto
     if not lips:
         return None
     box, used = _choose(lips, shape)
-    return AutoBox(box, "lips", used, len(greys), None)
+    return AutoBox(box, "lips", used, len(greys), None, colour(box, used))
 
 
 def sample_frames(frames: Iterable[Frame], keep: int, until_t: float, until_n: int) -> list[Frame]:

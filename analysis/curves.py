@@ -1,11 +1,12 @@
 """The result of an analysis (:class:`Curves`) and its files: curves CSV and openings JSON.
 
 CSV: one row per frame, columns :data:`CSV_COLUMNS` (``frame,t,count,area,width,height,total_area``
-required, then ``d_width,d_area``, the frame-to-frame differences). Metrics are normalised by the
+required, then ``d_width,d_area``, the frame-to-frame differences, and ``visible``, 1 where
+the mouth check passed). Metrics are normalised by the
 mouth width (area by its square), ``t`` is in seconds from the video's timestamps.
 
 JSON: ``{"format": "jaxlips-openings", "version": 1, "box": [x, y, w, h], "mouth_width_px": w,
-"info": {...}, "columns": [...], "frames": [{"frame", "t", "count", "openings": [{"id", "area",
+"info": {...}, "columns": [...], "frames": [{"frame", "t", "count", "visible", "openings": [{"id", "area",
 "width", "height", "cx", "cy", "left", "top"}, ...]}, ...], "events": [{"kind", "frame", "t",
 "parents", "children"}, ...]}``.
 
@@ -32,7 +33,7 @@ from .tracking import Event
 __all__ = ["Curves", "CSV_COLUMNS", "REQUIRED_COLUMNS", "write_csv", "read_csv", "write_json", "read_json"]
 
 REQUIRED_COLUMNS = ("frame", "t", "count", "area", "width", "height", "total_area")
-CSV_COLUMNS = REQUIRED_COLUMNS + ("d_width", "d_area")
+CSV_COLUMNS = REQUIRED_COLUMNS + ("d_width", "d_area", "visible")
 
 
 @dataclass(frozen=True, eq=False)
@@ -54,6 +55,7 @@ class Curves:
     width: np.ndarray
     height: np.ndarray
     total_area: np.ndarray
+    visible: np.ndarray | None = None
     openings: tuple[np.ndarray, ...] = ()
     ids: tuple[np.ndarray, ...] = ()
     events: tuple[Event, ...] = ()
@@ -78,6 +80,8 @@ class Curves:
         """A CSV column by name."""
         if name not in CSV_COLUMNS:
             raise AnalysisError(f"unknown column {name!r}; columns are {', '.join(CSV_COLUMNS)}")
+        if name == "visible" and self.visible is None:
+            return np.ones(len(self), dtype=bool)
         return getattr(self, name)
 
 
@@ -93,7 +97,9 @@ def write_csv(curves: Curves, path: str | os.PathLike) -> Path:
         w.writerow(CSV_COLUMNS)
         for row in zip(*cols):
             w.writerow(
-                [int(row[0]), f"{row[1]:.6f}", int(row[2])] + [f"{v:.9g}" for v in row[3:]]
+                [int(row[0]), f"{row[1]:.6f}", int(row[2])]
+                + [f"{v:.9g}" for v in row[3:-1]]
+                + [int(bool(row[-1]))]
             )
     return Path(path)
 
@@ -112,7 +118,8 @@ def read_csv(path: str | os.PathLike) -> Curves:
         missing = [c for c in REQUIRED_COLUMNS if c not in header]
         if missing:
             raise AnalysisError(f"{p} lacks required column(s): {', '.join(missing)}")
-        idx = [header.index(c) for c in REQUIRED_COLUMNS]
+        cols = REQUIRED_COLUMNS + (("visible",) if "visible" in header else ())
+        idx = [header.index(c) for c in cols]
         rows = []
         for line_no, row in enumerate(reader, start=2):
             if not row or all(not v.strip() for v in row):
@@ -121,7 +128,7 @@ def read_csv(path: str | os.PathLike) -> Curves:
                 rows.append([float(row[i]) for i in idx])
             except (ValueError, IndexError):
                 raise AnalysisError(f"{p}, line {line_no}: not a row of numbers: {','.join(row)}") from None
-    a = np.array(rows, dtype=float).reshape(-1, len(REQUIRED_COLUMNS))
+    a = np.array(rows, dtype=float).reshape(-1, len(cols))
     return Curves(
         frame=a[:, 0].astype(np.int64),
         t=a[:, 1],
@@ -130,6 +137,7 @@ def read_csv(path: str | os.PathLike) -> Curves:
         width=a[:, 4],
         height=a[:, 5],
         total_area=a[:, 6],
+        visible=a[:, 7] > 0 if len(cols) > 7 else None,
         info={"source_csv": str(p)},
     )
 
@@ -161,6 +169,7 @@ def write_json(curves: Curves, path: str | os.PathLike) -> Path:
                 "frame": int(curves.frame[i]),
                 "t": round(float(curves.t[i]), 6),
                 "count": int(curves.count[i]),
+                "visible": bool(curves.visible[i]) if curves.visible is not None else True,
                 "openings": [
                     {"id": int(k), **{c: round(float(v), 7) for c, v in zip(OPENING_COLUMNS, row)}}
                     for k, row in zip(ids, ops)
@@ -213,6 +222,7 @@ def read_json(path: str | os.PathLike) -> Curves:
         width=np.array([r[1] for r in first], dtype=float),
         height=np.array([r[2] for r in first], dtype=float),
         total_area=np.array([o[:, 0].sum() if len(o) else 0.0 for o in openings], dtype=float),
+        visible=np.array([bool(f.get("visible", True)) for f in frames], dtype=bool),
         openings=tuple(openings),
         ids=tuple(ids),
         events=events,

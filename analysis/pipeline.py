@@ -1,9 +1,9 @@
 """The whole analysis of one video: frames in, :class:`~analysis.curves.Curves` out, streamed.
 
-Per frame: crop the box, preprocess at the work scale (grey, teeth, median blur), threshold,
-top-level contours, metrics, tracking. Memory is bounded: besides the per-frame numbers that make
-up the result, only the automatic threshold's calibration window (at most ``CALIBRATION_FRAMES``
-small work-scale grey images) and, for ``box="auto"`` on a one-shot iterator, its first
+Per frame: crop the box, check the mouth is still in it, preprocess at the work scale (grey,
+teeth, median blur), threshold, top-level contours, metrics, tracking. Memory is bounded: besides the per-frame numbers that make
+up the result, only the calibration window of the automatic threshold and of the mouth check (at most
+``CALIBRATION_FRAMES`` small work-scale grey images) and, for ``box="auto"`` on a one-shot iterator, its first
 ``SCAN_FRAMES`` frames are held.
 """
 
@@ -14,15 +14,24 @@ import os
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from ._errors import AnalysisError
 from .autobox import SCAN_FRAMES, SCAN_S, AutoBox, sample_frames, auto_box, find_mouth_box, SAMPLES
 from .curves import Curves
 from .metrics import measure_openings
+from .presence import Reference, box_colour, is_visible, reference_colour
 from .roi import Box, parse_box
-from .segment import CANONICAL_WIDTH, MIN_AREA, Segmentation, dark_mask, find_openings, make_segmentation, preprocess
+from .segment import (
+    CANONICAL_WIDTH,
+    MIN_AREA,
+    Segmentation,
+    dark_mask,
+    find_openings,
+    make_segmentation,
+    preprocess,
+    shrink,
+)
 from .threshold import CALIBRATION_FRAMES, CALIBRATION_S, ThresholdChoice, auto_threshold, dark_level
 from .tracking import Event, TrackState, track_step
 from .video import Frame, is_path, iter_frames
@@ -96,6 +105,7 @@ def extract(
     min_area: float = MIN_AREA,
     fps: float | None = None,
     channel_order: str = "bgr",
+    check_mouth: bool = True,
     progress=None,
     on_frame: Callable[[FrameResult], None] | None = None,
 ) -> Curves:
@@ -107,6 +117,8 @@ def extract(
     ``work_width``: mouths wider than this are processed at this width (``None``: full
     resolution). ``min_area``: smallest opening as a fraction of the squared mouth width.
     ``fps``/``channel_order``: for iterables of bare arrays (see :func:`analysis.video.iter_frames`).
+    ``check_mouth``: frames whose box no longer looks like the mouth (rule in
+    :mod:`analysis.presence`) get no openings and ``visible = False``.
     ``progress``: an object with ``update(n_done)`` and ``close()``. ``on_frame``: called with a
     :class:`FrameResult` for every frame (for overlays).
     """
@@ -134,73 +146,87 @@ def extract(
     seg = make_segmentation(the_box, teeth=teeth, hull=hull, work_width=work_width, min_area=min_area)
     frames = itertools.chain([first], frames)
 
-    n_cal = CALIBRATION_FRAMES
     rec_frame: list[int] = []
     rec_t: list[float] = []
     rec_sum: list[tuple] = []
+    rec_vis: list[bool] = []
     all_ops: list[np.ndarray] = []
     all_ids: list[np.ndarray] = []
     events: list[Event] = []
     state = TrackState()
-    done = 0
+    no_openings = np.zeros((0, 7))
 
-    def analyse(f: Frame, grey: np.ndarray, thr: int, crop: np.ndarray | None = None) -> None:
-        nonlocal state, done
-        contours = find_openings(dark_mask(grey, thr), seg)
-        ops = measure_openings(contours, seg.work_width)
+    def analyse(f: Frame, prep: tuple, thr: int, visible: bool, crop: np.ndarray | None) -> None:
+        nonlocal state
+        if visible:
+            contours = find_openings(dark_mask(prep[0], thr, prep[1]), seg)
+            ops = measure_openings(contours, seg.norm_width)
+        else:
+            contours, ops = [], no_openings
         state, ids, ev = track_step(state, f.index, f.t, ops)
         if ev:
             events.extend(ev)
         rec_frame.append(f.index)
         rec_t.append(f.t)
+        rec_vis.append(visible)
         if len(ops):
             rec_sum.append((len(ops), ops[0, 0], ops[0, 1], ops[0, 2], ops[:, 0].sum()))
         else:
             rec_sum.append((0, 0.0, 0.0, 0.0, 0.0))
         all_ops.append(ops)
         all_ids.append(ids)
-        done += 1
         if progress is not None:
-            progress.update(done)
+            progress.update(len(rec_frame))
         if on_frame is not None:
-            if crop is None:
-                crop = work_crop(f)
             on_frame(FrameResult(f.index, f.t, crop, seg, thr, contours, ops, ids))
 
-    def work_crop(f: Frame) -> np.ndarray:
-        c = the_box.crop(f.image)
-        if seg.scale != 1.0:
-            return cv2.resize(c, seg.work_size, interpolation=cv2.INTER_AREA)
-        return c.copy()
+    def work_crop(c: np.ndarray) -> np.ndarray:
+        return shrink(c, seg) if seg.factor > 1 else c.copy()
 
-    def preprocessed(f: Frame) -> np.ndarray:
+    def prepared(f: Frame) -> tuple[tuple, tuple[float, float, float], np.ndarray | None]:
         if f.image.shape[:2] != (height, width):
             raise AnalysisError(
                 f"frame {f.index} is {f.image.shape[1]}x{f.image.shape[0]}, the first was {width}x{height}"
             )
-        return preprocess(the_box.crop(f.image), seg)
+        c = the_box.crop(f.image)
+        return preprocess(c, seg), box_colour(c), (work_crop(c) if on_frame is not None else None)
 
-    choice: ThresholdChoice
-    if fixed is None:
-        # bounded buffer: work-scale grey images (and work-scale crops if on_frame wants them)
-        buffered: list[tuple[Frame, np.ndarray, np.ndarray | None]] = []
-        t_end = first.t + CALIBRATION_S
-        for f in frames:
-            crop = work_crop(f) if on_frame is not None else None
-            buffered.append((Frame(f.index, f.t, _NO_IMAGE), preprocessed(f), crop))
-            if len(buffered) >= n_cal or f.t >= t_end:
+    # Calibration window (bounded): work-scale grey images, mean box colours, and work-scale
+    # crops if on_frame wants them. With an auto box it starts at the box's first rest frame (a
+    # video may open on frames without the face); the frames before it are held too (they lie
+    # within the auto box's scan, at most SCAN_MAX_S).
+    start = min(found.frames) if found is not None else first.index
+    buffered: list[tuple[Frame, tuple, tuple[float, float, float], np.ndarray | None]] = []
+    t_end = None
+    n_win = 0
+    for f in frames:
+        buffered.append((Frame(f.index, f.t, _NO_IMAGE), *prepared(f)))
+        if f.index >= start:
+            n_win += 1
+            t_end = f.t + CALIBRATION_S if t_end is None else t_end
+            if n_win >= CALIBRATION_FRAMES or f.t >= t_end:
                 break
-        levels = [dark_level(g, seg.min_area_px) for _, g, _ in buffered]
-        medians = [float(np.median(g)) for _, g, _ in buffered]
-        choice = auto_threshold(np.array(levels), np.array(medians))
-        for f, g, crop in buffered:
-            analyse(f, g, choice.value, crop)
-        buffered.clear()
+    window = [b for b in buffered if b[0].index >= start] or buffered
+    if found is not None and found.colour is not None:
+        ref = Reference(*found.colour, colour=reference_colour(np.array([found.colour])).colour)
+    else:
+        ref = reference_colour(np.array([b[2] for b in window]))
+    gate = (lambda ycc: is_visible(ref, ycc)) if check_mouth else (lambda ycc: True)
+    if fixed is None:
+        seen = [b for b in window if gate(b[2])] or window
+        choice = auto_threshold(
+            np.array([dark_level(b[1][0], seg.min_area_px) for b in seen]),
+            np.array([float(np.median(b[1][0])) for b in seen]),
+        )
     else:
         choice = ThresholdChoice(value=fixed, rule="fixed")
     thr = choice.value
+    for f, prep, ycc, crop in buffered:
+        analyse(f, prep, thr, gate(ycc), crop)
+    buffered.clear()
     for f in frames:
-        analyse(f, preprocessed(f), thr)
+        prep, ycc, crop = prepared(f)
+        analyse(f, prep, thr, gate(ycc), crop)
     if progress is not None:
         progress.close()
 
@@ -221,12 +247,15 @@ def extract(
             "calibration_frames": choice.frames,
         },
         "work_width": seg.work_width,
-        "scale": seg.scale,
+        "shrink_factor": seg.factor,
         "kernel": seg.kernel,
         "min_area_px": seg.min_area_px,
         "teeth": seg.teeth,
         "hull": seg.hull,
         "fps": float(1.0 / np.median(np.diff(t))) if t.size > 1 else float("nan"),
+        "mouth_check": bool(check_mouth),
+        "reference_colour_ycrcb": ref.as_list(),
+        "frames_without_mouth": int(len(rec_vis) - sum(rec_vis)),
     }
     if found is not None:
         info["auto_box"] = {
@@ -243,6 +272,7 @@ def extract(
         width=s[:, 2],
         height=s[:, 3],
         total_area=s[:, 4],
+        visible=np.array(rec_vis, dtype=bool),
         openings=tuple(all_ops),
         ids=tuple(all_ids),
         events=tuple(events),

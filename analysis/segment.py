@@ -25,17 +25,23 @@ target at the 95th percentile on that clip, and runs about 6x faster than 400 px
 
 Grey. Rec 601 luma ``Y = 0.299 R + 0.587 G + 0.114 B`` (``cv2.COLOR_BGR2GRAY``).
 
-Median kernel. ``11 * width / 800`` rounded to the nearest odd integer, at least 3, where
+Median kernel. ``11 * width / 800`` rounded to the nearest odd integer (halves up), at least 3, where
 ``width`` is the processed mouth width in pixels (11 px for 800 px, 3 px at 200 px and below).
 
 Teeth suppression (optional). In HSV, pixels with saturation ``<= TEETH_SAT_MAX`` and value
-``>= TEETH_VAL_MIN`` are taken as teeth and set to 0 in the grey image before the blur, so that
-teeth count as opening rather than lip. On greyscale video every pixel has saturation 0, so the
-rule reduces to "brighter than ``TEETH_VAL_MIN``"; use it there only if the lips are darker.
+``>= TEETH_VAL_MIN`` are taken as teeth (the mask is median-blurred like the grey image), and
+teeth regions that touch a dark region are added to the opening, so that teeth count as opening
+rather than lip. The paper subtracts every such pixel from the grey image; requiring contact
+with the dark cavity keeps bright, unsaturated highlights on the lips and skin (which the paper
+notes make its teeth detection "not always reliable") out of the openings. On greyscale video
+every pixel has saturation 0, so the rule reduces to "brighter than ``TEETH_VAL_MIN`` and
+touching the cavity".
 
 Contours. ``cv2.findContours`` with ``RETR_EXTERNAL`` keeps top-level contours only (a bright
 tongue inside a dark opening is not a hole); contours whose pixel area is below
-``min_area * width**2`` are dropped as specks. ``hull=True`` replaces each contour by its convex
+``min_area * width**2`` are dropped as specks, and so is a dark region that reaches both the top
+and the bottom edge of the box: a mouth opening lies between the lips, so such a region is the
+box being dark throughout (a black frame, a shadow, a face that has left the box). ``hull=True`` replaces each contour by its convex
 hull (teeth and tongue reflections that cut into the contour).
 """
 
@@ -57,6 +63,7 @@ __all__ = [
     "Segmentation",
     "median_kernel",
     "make_segmentation",
+    "shrink",
     "preprocess",
     "dark_mask",
     "find_openings",
@@ -80,7 +87,7 @@ TEETH_VAL_MIN = 170
 
 def median_kernel(width_px: float) -> int:
     """Odd median-blur kernel for a mouth ``width_px`` wide: 11 at 800 px, scaled, at least 3."""
-    k = 2 * int(round((11.0 * float(width_px) / 800.0 - 1.0) / 2.0)) + 1
+    k = 2 * int(np.floor(11.0 * float(width_px) / 1600.0)) + 1  # nearest odd, halves up
     return max(3, k)
 
 
@@ -88,14 +95,16 @@ def median_kernel(width_px: float) -> int:
 class Segmentation:
     """Fixed per-video settings of the per-frame segmentation.
 
-    ``box``: the region in input pixels; ``work_size``: (width, height) of the processed image;
-    ``scale``: work px per input px (<= 1); ``kernel``: median kernel (odd, px);
-    ``min_area_px``: smallest kept opening in work px; ``teeth``/``hull``: options above.
+    ``box``: the region in input pixels; ``factor``: integer shrink factor (1 = full
+    resolution); ``work_size``: (width, height) of the processed image, ``box // factor`` (the
+    last ``box % factor`` columns/rows are dropped so the box average is exact);
+    ``kernel``: median kernel (odd, px); ``min_area_px``: smallest kept opening in work px;
+    ``teeth``/``hull``: options above.
     """
 
     box: Box
+    factor: int
     work_size: tuple[int, int]
-    scale: float
     kernel: int
     min_area_px: float
     teeth: bool = False
@@ -104,9 +113,19 @@ class Segmentation:
     teeth_val_min: int = TEETH_VAL_MIN
 
     @property
+    def scale(self) -> float:
+        """Work px per input px (<= 1)."""
+        return 1.0 / self.factor
+
+    @property
     def work_width(self) -> int:
-        """The mouth width in work pixels: every metric is divided by it (area by its square)."""
+        """Width of the processed image (work px)."""
         return self.work_size[0]
+
+    @property
+    def norm_width(self) -> float:
+        """The mouth width in work pixels, ``box.w / factor``: metrics are divided by it."""
+        return self.box.w / self.factor
 
 
 def make_segmentation(
@@ -119,23 +138,20 @@ def make_segmentation(
     teeth_sat_max: int = TEETH_SAT_MAX,
     teeth_val_min: int = TEETH_VAL_MIN,
 ) -> Segmentation:
-    """Settings for ``box``: shrink to ``work_width`` px if wider (``None``: full resolution)."""
+    """Settings for ``box``: shrink by ``floor(box.w / work_width)`` (``None``: full resolution)."""
     if work_width is not None and work_width < 16:
         raise AnalysisError(f"work width must be at least 16 px, not {work_width}")
     if not (0.0 <= min_area < 0.5):
         raise AnalysisError(f"min_area must be a fraction of the squared mouth width, not {min_area}")
-    if work_width is None or box.w <= work_width:
-        size = (box.w, box.h)
-        scale = 1.0
-    else:
-        scale = work_width / box.w
-        size = (int(work_width), max(2, int(round(box.h * scale))))
+    factor = 1 if work_width is None else max(1, box.w // int(work_width))
+    factor = min(factor, max(1, box.h // 2))
+    size = (box.w // factor, box.h // factor)
     return Segmentation(
         box=box,
+        factor=factor,
         work_size=size,
-        scale=scale,
-        kernel=median_kernel(size[0]),
-        min_area_px=max(MIN_AREA_PX, float(min_area) * size[0] ** 2),
+        kernel=median_kernel(box.w / factor),
+        min_area_px=max(MIN_AREA_PX, float(min_area) * (box.w / factor) ** 2),
         teeth=bool(teeth),
         hull=bool(hull),
         teeth_sat_max=int(teeth_sat_max),
@@ -143,26 +159,52 @@ def make_segmentation(
     )
 
 
-def preprocess(crop: np.ndarray, seg: Segmentation) -> np.ndarray:
-    """Cropped box (h, w, 3) uint8 BGR -> blurred grey (work_h, work_w) uint8, teeth suppressed."""
+def shrink(image: np.ndarray, seg: Segmentation) -> np.ndarray:
+    """Box average by the integer ``seg.factor`` ((h, w[, c]) -> work size), exact and fast."""
+    if seg.factor == 1:
+        return image
+    k = seg.factor
+    w, h = seg.work_size
+    return cv2.resize(image[: h * k, : w * k], (w, h), interpolation=cv2.INTER_AREA)
+
+
+def preprocess(crop: np.ndarray, seg: Segmentation) -> tuple[np.ndarray, np.ndarray | None]:
+    """Cropped box (h, w, 3) uint8 BGR -> (blurred grey, teeth mask or None), both
+    (work_h, work_w) uint8 at the work scale; the teeth mask (255 = teeth) only with ``seg.teeth``."""
     if seg.teeth:
-        if seg.scale != 1.0:
-            crop = cv2.resize(crop, seg.work_size, interpolation=cv2.INTER_AREA)
+        crop = shrink(crop, seg)
         grey = cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY)
         hsv = cv2.cvtColor(crop, cv2.COLOR_BGR2HSV)
         teeth = cv2.inRange(hsv, (0, 0, seg.teeth_val_min), (180, seg.teeth_sat_max, 255))
-        grey[teeth > 0] = 0
+        return cv2.medianBlur(grey, seg.kernel), cv2.medianBlur(teeth, seg.kernel)
+    k = seg.factor
+    if k >= 4 and k % 2 == 0:
+        # read every second row: a k x k/2 average instead of k x k, half the memory traffic
+        w, h = seg.work_size
+        grey = cv2.cvtColor(crop[: h * k : 2, : w * k], cv2.COLOR_BGR2GRAY)
+        grey = cv2.resize(grey, (w, h), interpolation=cv2.INTER_AREA)
     else:
-        grey = cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY)
-        if seg.scale != 1.0:
-            grey = cv2.resize(grey, seg.work_size, interpolation=cv2.INTER_AREA)
-    return cv2.medianBlur(grey, seg.kernel)
+        grey = shrink(cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY), seg)
+    return cv2.medianBlur(grey, seg.kernel), None
 
 
-def dark_mask(grey: np.ndarray, threshold: int) -> np.ndarray:
-    """255 where ``grey < threshold`` (dark = opening), else 0; (h, w) uint8."""
+def dark_mask(grey: np.ndarray, threshold: int, teeth: np.ndarray | None = None) -> np.ndarray:
+    """255 where ``grey < threshold`` (dark = opening), else 0; (h, w) uint8.
+
+    With a ``teeth`` mask, teeth regions that touch a dark region are added to it (teeth count
+    as opening); teeth regions away from any dark region (highlights on the lips) are not.
+    """
     _, mask = cv2.threshold(grey, float(threshold) - 1.0, 255, cv2.THRESH_BINARY_INV)
-    return mask
+    if teeth is None or not teeth.any():
+        return mask
+    both = cv2.bitwise_or(mask, teeth)
+    n, labels = cv2.connectedComponents(both, connectivity=8)
+    if n <= 1:
+        return mask
+    keep = np.zeros(n, dtype=bool)
+    keep[np.unique(labels[mask > 0])] = True
+    keep[0] = False
+    return np.where(keep[labels], 255, 0).astype(np.uint8)
 
 
 def pixel_area(poly: np.ndarray, chain: bool) -> float:
@@ -191,8 +233,12 @@ def find_openings(mask: np.ndarray, seg: Segmentation) -> list[tuple[np.ndarray,
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     out = []
     min_area = seg.min_area_px
+    bottom = mask.shape[0] - 1
     for c in contours:
         if len(c) < 2 * min_area**0.5 - 2:  # cannot enclose min_area: skip the area sum
+            continue
+        ys = c[:, 0, 1]
+        if ys.min() == 0 and ys.max() == bottom:
             continue
         if seg.hull:
             c = cv2.convexHull(c)

@@ -1,7 +1,8 @@
 """The automatic binary threshold, one grey level per video.
 
 Rule (stated once here, reported by the CLI). The first frames of the video (``CALIBRATION_S``
-seconds, at most ``CALIBRATION_FRAMES`` frames) are preprocessed and kept, at the work scale, in a
+seconds, at most ``CALIBRATION_FRAMES`` frames; with ``--box auto`` counted from the first rest
+frame the box was found on) are preprocessed and kept, at the work scale, in a
 bounded buffer. For each of them two numbers are taken from the blurred grey box:
 
 * its *dark level* ``m_i``: the grey value of its ``k``-th darkest pixel, ``k`` = the minimum
@@ -9,7 +10,9 @@ bounded buffer. For each of them two numbers are taken from the blurred grey box
   the minimum size;
 * its median grey (lips and skin, which fill most of the box).
 
-With ``L`` = the median of the medians (the lip/skin level), ``R`` = the 90th percentile of the
+Frames whose median grey is more than 35 % away from the median of the medians are left out
+(black frames, a title card: no mouth in the box). With ``L`` = the median of the medians of the
+remaining frames (the lip/skin level), ``R`` = the 90th percentile of the
 ``m_i`` (how dark the mouth line is when the lips are closed) and ``C`` = the smallest ``m_i`` (the
 darkest cavity seen), the threshold is
 
@@ -44,6 +47,7 @@ __all__ = [
 CALIBRATION_S = 3.0
 CALIBRATION_FRAMES = 180
 SPREAD = 0.15
+OUTLIER = 0.35
 CAVITY = 0.35
 
 
@@ -71,6 +75,9 @@ def auto_threshold(dark_levels: np.ndarray, medians: np.ndarray) -> ThresholdCho
     med = np.asarray(medians, dtype=float)
     if m.size == 0:
         raise ValueError("auto_threshold needs at least one calibration frame")
+    keep = np.abs(med - np.median(med)) <= OUTLIER * np.median(med)
+    if keep.any():
+        m, med = m[keep], med[keep]
     lip = float(np.median(med))
     rest = float(np.percentile(m, 90))
     cavity = float(m.min())

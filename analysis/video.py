@@ -92,9 +92,9 @@ def probe(path: str | os.PathLike) -> VideoInfo:
 
 
 def _iter_file(cap: cv2.VideoCapture, name: str) -> Iterator[Frame]:
+    fps = float(cap.get(cv2.CAP_PROP_FPS))
+    dt = 1.0 / fps if np.isfinite(fps) and fps > 0 else 1.0 / DEFAULT_FPS
     try:
-        fps = float(cap.get(cv2.CAP_PROP_FPS))
-        dt = 1.0 / fps if np.isfinite(fps) and fps > 0 else 1.0 / DEFAULT_FPS
         index = 0
         t_prev = -np.inf
         while True:
@@ -172,7 +172,7 @@ def iter_frames(
     if channel_order not in ("bgr", "rgb"):
         raise AnalysisError(f"channel_order must be 'bgr' or 'rgb', not {channel_order!r}")
     if is_path(source):
-        return _iter_file(*_open(source))  # opened now, so a bad path fails at the call
+        return _iter_file(*_open(source))  # opened now: a bad path fails at the call
     if isinstance(source, (bytes, bytearray)) or not isinstance(source, Iterable):
         raise AnalysisError(
             f"a video source must be a file path or an iterable of frames, not {type(source).__name__}"

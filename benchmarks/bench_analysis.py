@@ -1,0 +1,214 @@
+"""Speed and accuracy of the video analysis (``analysis/``), run by hand.
+
+    .venv/bin/python benchmarks/bench_analysis.py [--quick]
+
+1. Builds a 1080p test video in a temporary folder: the TaL lip close-up (shared data, 302x230,
+   60 fps, mouth ~195 px) enlarged 4.1x (bicubic) so that the mouth is 800 px wide, mp4v.
+2. Work-width sweep: the box crops of that video are decoded once and held in memory; the
+   analysis alone (no decoding) is timed on one OpenCV thread at several work widths, and each
+   run's metrics are compared with the full-resolution run (kernel 11 px at 800 px): per frame
+   (median and 95th percentile of the relative error, frames whose largest opening is at least
+   0.005 W^2) and per curve (mean absolute difference over the curve's maximum). The same on a
+   synthetic 800 px mouth drawn with anti-aliased edges (an opening that grows, with a central
+   bridge that breaks: two openings, then one).
+3. The naive pipeline (full resolution, kernel 11) on a 1000x500 crop, for reference.
+4. End to end on the 1080p file: decoding alone vs ``extract`` with a given box.
+5. End to end on the 15 GRID clips (360x288, 25 fps): decoding alone vs ``extract`` with a
+   given box (found once, untimed, by ``--box auto``), and with ``--box auto`` timed too.
+
+Prints a table per part and a final one-line summary.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from analysis import auto_box, extract  # noqa: E402
+from analysis.video import iter_frames  # noqa: E402
+from jaxlips.shared_data import shared_path  # noqa: E402
+
+TAL = shared_path("data", "real", "tal", "tal80_70ms_003_cal_lips.mp4")
+GRID = sorted(shared_path("data", "real", "grid").glob("*.mpg"))
+TAL_BOX = (60, 45, 195, 175)  # hand-placed on frame 0 (corners at x = 60 and 255)
+SCALE = 800 / 195  # mouth exactly 800 px wide
+
+
+def make_1080p(path: Path, n_max: int) -> tuple[int, int, int, int]:
+    """Write the enlarged TaL clip; returns the box (x, y, w, h) of the mouth in it."""
+    w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 60, (1920, 1080))
+    if not w.isOpened():
+        raise SystemExit("cannot write an mp4v video here")
+    ox = oy = None
+    for f in iter_frames(TAL):
+        if f.index >= n_max:
+            break
+        big = cv2.resize(f.image, None, fx=SCALE, fy=SCALE, interpolation=cv2.INTER_CUBIC)
+        h, ww = big.shape[:2]
+        ox, oy = (1920 - ww) // 2, max(0, (1080 - h) // 2)
+        canvas = np.full((1080, 1920, 3), 110, np.uint8)
+        canvas[oy : oy + min(h, 1080), ox : ox + ww] = big[:1080]
+        w.write(canvas)
+    w.release()
+    x, y, bw, bh = TAL_BOX
+    return (ox + round(x * SCALE), oy + round(y * SCALE), round(bw * SCALE), round(bh * SCALE))
+
+
+def decode_only(path: Path) -> tuple[int, float]:
+    """Frames and seconds to decode ``path`` with timestamps, as ``iter_frames`` does."""
+    t0 = time.perf_counter()
+    n = 0
+    for _ in iter_frames(path):
+        n += 1
+    return n, time.perf_counter() - t0
+
+
+def best_of(k: int, fn):
+    best = None
+    out = None
+    for _ in range(k):
+        t0 = time.perf_counter()
+        out = fn()
+        dt = time.perf_counter() - t0
+        best = dt if best is None or dt < best else best
+    return best, out
+
+
+def rel_errors(ref, cur):
+    """Per metric: (median, p95) of the per-frame relative error where the reference's largest
+    opening has area >= 0.005 W^2, and mean |difference| / max of the reference curve."""
+    out = {}
+    mask = ref.area >= 0.005
+    for name in ("area", "width", "height"):
+        a, b = getattr(ref, name), getattr(cur, name)
+        e = np.abs(b[mask] - a[mask]) / a[mask]
+        out[name] = (float(np.median(e)), float(np.percentile(e, 95)), float(np.abs(b - a).mean() / a.max()))
+    return out
+
+
+def synthetic_mouth(n: int, w: int = 800) -> list[np.ndarray]:
+    """An 800 px mouth (box w x 0.9 w): skin, lips, closed for the first 10 % of ``n`` frames,
+    then a dark opening that grows, split by a lip-coloured central bridge at first; anti-aliased."""
+    h = int(0.9 * w)
+    cy = int(0.35 * w)
+    frames = []
+    for i in range(n):
+        f = np.empty((h, w, 3), np.uint8)
+        f[:] = (120, 150, 205)
+        shade = np.linspace(0.9, 1.05, h)[:, None, None]
+        f = np.clip(f * shade, 0, 255).astype(np.uint8)
+        cv2.ellipse(f, (w // 2, cy), (w // 2 - 2, int(0.12 * w)), 0, 0, 360, (80, 70, 170), -1, cv2.LINE_AA)
+        s = (i + 1) / n - 0.1  # closed at rest for the first 10 % of the frames
+        if s <= 0:
+            frames.append(f)
+            continue
+        a, b = int(0.42 * w * min(1, 0.3 + s)), max(2, int(0.16 * w * s))
+        cv2.ellipse(f, (w // 2, cy), (a, b), 0, 0, 360, (25, 20, 35), -1, cv2.LINE_AA)
+        if s < 0.4:
+            cv2.rectangle(f, (w // 2 - int(0.02 * w), 0), (w // 2 + int(0.02 * w), h), (80, 70, 170), -1, cv2.LINE_AA)
+        frames.append(f)
+    return frames
+
+
+def sweep(label: str, crops: list[np.ndarray], reps: int) -> dict:
+    n = len(crops)
+    h, w = crops[0].shape[:2]
+    _, full = best_of(1, lambda: extract(crops, box=(0, 0, w, h), work_width=None, check_mouth=False))
+    thr = full.info["threshold"]
+    print(f"\nwork-width sweep, {label}: threshold {thr} (auto at full resolution, then fixed); "
+          f"{int((full.area >= 0.005).sum())}/{n} frames with an opening >= 0.005 W^2")
+    print("work px  kernel  analysis fps |  per frame median/p95 rel. error, and curve mean|d|/max")
+    print("                              |  area                    width                   height")
+    rows = {}
+    for ww in (100, 133, 160, 200, 266, 400, None):
+        dt, cur = best_of(reps, lambda: extract(crops, box=(0, 0, w, h), threshold=thr,
+                                                 work_width=ww, check_mouth=False))
+        e = rel_errors(full, cur)
+        rows[ww] = (n / dt, e, cur.info["work_width"])
+        fmt = lambda t: f"{100 * t[0]:5.2f}/{100 * t[1]:5.2f}, {100 * t[2]:5.2f}%"  # noqa: E731
+        print(f"{cur.info['work_width']:>7}  {cur.info['kernel']:>6}  {n / dt:12.0f} |  {fmt(e['area'])}"
+              f"    {fmt(e['width'])}    {fmt(e['height'])}")
+    return rows
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="fewer frames and repeats (smoke run)")
+    args = ap.parse_args()
+    if not TAL.exists():
+        raise SystemExit(f"shared data missing: {TAL}")
+    n_max = 120 if args.quick else 298
+    reps = 1 if args.quick else 3
+    cv2.setNumThreads(1)  # "on one core"
+    print(f"OpenCV {cv2.__version__}, {cv2.getNumThreads()} OpenCV thread(s)")
+
+    with tempfile.TemporaryDirectory() as tmp:
+        big = Path(tmp) / "tal_1080p.mp4"
+        box = make_1080p(big, n_max)
+        print(f"1080p test video: {n_max} frames, mouth box {box} (~{box[2]} px wide)")
+        x, y, w, h = box
+        crops = [f.image[y : y + h, x : x + w].copy() for f in iter_frames(big)]
+        n = len(crops)
+
+        # 2. work-width sweep (analysis only)
+        rows = sweep("TaL close-up enlarged to an 800 px mouth", crops, reps)
+        syn_rows = sweep("synthetic anti-aliased 800 px mouth", synthetic_mouth(n), reps)
+        thr = 20
+
+        # 3. naive: full resolution, kernel 11, 1000x500 crop
+        wide = [c[:500, : min(1000, c.shape[1])] for c in crops[: min(n, 60)]]
+        pad = [np.pad(c, ((0, 500 - c.shape[0]), (0, 1000 - c.shape[1]), (0, 0)), mode="edge") for c in wide]
+        dt, _ = best_of(1, lambda: extract(pad, box=(0, 0, 1000, 500), threshold=thr, work_width=None,
+                                           check_mouth=False))
+        naive_fps = len(pad) / dt
+        print(f"\nnaive pipeline (full resolution, kernel 11, 1000x500 crop): {naive_fps:.0f} fps")
+        del crops, pad, wide
+
+        # 4. end to end, 1080p
+        dec_t, (n_dec, _) = best_of(reps, lambda: decode_only(big))
+        e2e_t, _ = best_of(reps, lambda: extract(big, box=box))
+        over_1080 = e2e_t / dec_t - 1
+        print(f"\n1080p end to end ({n_dec} frames): decode only {n_dec / dec_t:.0f} fps, "
+              f"extract {n_dec / e2e_t:.0f} fps, analysis adds {100 * over_1080:.1f} %")
+
+    # 5. GRID end to end
+    boxes = {p: auto_box(p).box for p in GRID}
+    frames = 0
+    dec_total = e2e_total = auto_total = 0.0
+    for p in GRID:
+        dt, (k, _) = best_of(reps, lambda: decode_only(p))
+        et, _ = best_of(reps, lambda: extract(p, box=boxes[p]))
+        at, _ = best_of(1, lambda: extract(p))
+        frames += k
+        dec_total += dt
+        e2e_total += et
+        auto_total += at
+    grid_fps = frames / e2e_total
+    over_grid = e2e_total / dec_total - 1
+    print(f"\nGRID end to end ({len(GRID)} clips, {frames} frames): decode only {frames / dec_total:.0f} fps, "
+          f"extract with a box {grid_fps:.0f} fps (+{100 * over_grid:.1f} % over decoding), "
+          f"with --box auto {frames / auto_total:.0f} fps")
+
+    fps200, e200, _ = rows[200]
+    _, s200, _ = syn_rows[200]
+    med = lambda e: "/".join(f"{100 * e[k][0]:.2f}" for k in ("area", "width", "height"))  # noqa: E731
+    print(
+        f"\nSUMMARY analysis of an 800 px mouth at 200 px: {fps200:.0f} fps on 1 thread (naive "
+        f"full-res {naive_fps:.0f} fps); median per-frame error vs full res area/width/height "
+        f"{med(e200)}% (TaL) {med(s200)}% (synthetic) | 1080p end to end +{100 * over_1080:.1f}% "
+        f"over decoding | GRID end to end {grid_fps:.0f} fps (+{100 * over_grid:.1f}%)"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
