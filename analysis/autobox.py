@@ -130,7 +130,7 @@ def find_mouth_line(
     ew = expected_width * s
     cx = (w / 2.0 if centre_x is None else centre_x) * s
     hh, ww = g.shape
-    g = cv2.GaussianBlur(g, (0, 0), max(0.7, ew / 150.0))
+    g = cv2.GaussianBlur(g, (0, 0), max(0.7, ew / 300.0))
     ln = max(5, int(round(0.15 * ew)) | 1)
     bh = cv2.morphologyEx(g, cv2.MORPH_BLACKHAT, cv2.getStructuringElement(cv2.MORPH_RECT, (1, ln)))
     bh = bh.astype(np.float32)

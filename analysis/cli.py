@@ -20,14 +20,14 @@ top-level contours, and per frame the number of openings and the largest opening
 height, all divided by the mouth width (the box width; area by its square).
 
 Prints a short summary on stdout. Output files are written whole or not at all (a temporary file
-in the same folder, renamed at the end).
+in the same folder, renamed at the end). Bad input gives a one-line error and exit status 2.
 """
 
 _EPILOG = """\
-automatic threshold: the first 3 s (at most 180 frames) are calibration frames; T is the midpoint
-between how dark the box gets when the mouth is closed (90th percentile of the frames' dark levels)
-and the darkest frame, or, if those are close, below every calibration frame. See
-analysis/threshold.py.
+automatic threshold: the first 3 s (at most 180 frames; with --box auto from its first rest frame)
+are calibration frames; T is the midpoint between how dark the box gets when the mouth is closed
+(90th percentile of the frames' dark levels) and the darkest frame, or, if those are close, below
+every calibration frame. See analysis/threshold.py.
 
 auto box: frontal-face Haar cascade, then the dark mouth line in the lower face; without a face
 (lip close-ups, rendered mouths) the mouth line is searched in the whole frame. The corners are
@@ -104,14 +104,15 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument(
         "--teeth",
         action="store_true",
-        help="teeth suppression: bright, unsaturated pixels (HSV S<=60, V>=170) count as opening, "
-        "not lip (on greyscale video this is 'brighter than 170')",
+        help="teeth suppression: bright, unsaturated pixels (HSV S<=60, V>=170) that touch the dark "
+        "cavity count as opening, not lip (on greyscale video: brighter than 170)",
     )
     p.add_argument(
         "--hull", action="store_true", help="use the convex hull of each opening's contour"
     )
-    p.add_argument("--out", metavar="CSV", help="write the per-frame curves "
-                   "(frame,t,count,area,width,height,total_area,d_width,d_area)")
+    p.add_argument("--out", metavar="CSV", help="write the per-frame curves: frame,t (s),count, "
+                   "the largest opening's area,width,height, total_area, d_width,d_area (frame "
+                   "differences), visible (0 where the mouth check failed)")
     p.add_argument("--plot", metavar="PNG", help="write the paper's figures (area, width, height, "
                    "count, d_width, d_area over time); .png, .pdf or .svg")
     p.add_argument("--overlay", metavar="PNG", help="write a contact sheet of 16 frames with the "
@@ -123,8 +124,17 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         type=_work_width_arg,
         default=CANONICAL_WIDTH,
         metavar="PX|full",
-        help=f"process mouths wider than this at this width (default {CANONICAL_WIDTH}, measured "
-        "to keep metrics within 1%% of full resolution); 'full' never shrinks",
+        help=f"shrink mouths at least twice this wide by an integer factor to between PX and 2 PX "
+        f"(default {CANONICAL_WIDTH}: an 800 px mouth is processed at 200 px, ~20x faster, median "
+        "per-frame difference from full resolution ~1%%); 'full' never shrinks",
+    )
+    p.add_argument(
+        "--no-mouth-check",
+        dest="check_mouth",
+        action="store_false",
+        help="analyse every frame even if the box no longer looks like the mouth (by default "
+        "frames whose mean box colour departs from the mouth's, e.g. black frames or a title card, "
+        "get no opening and visible=0)",
     )
     p.add_argument(
         "--min-area",
@@ -177,6 +187,7 @@ def run_extract(args: argparse.Namespace) -> int:
         hull=args.hull,
         work_width=args.work_width,
         min_area=args.min_area,
+        check_mouth=args.check_mouth,
         progress=meter,
         on_frame=sheet,
     )
@@ -212,6 +223,8 @@ def run_extract(args: argparse.Namespace) -> int:
           f"{ci['work_width']} px work width")
     print(f"openings  in {open_frames}/{n} frames; max count {int(curves.count.max(initial=0))}; "
           f"max area {curves.area.max(initial=0):.4f} W^2; {len(curves.events)} merge/split events")
+    if ci.get("frames_without_mouth"):
+        print(f"no mouth  in {ci['frames_without_mouth']} frames (box unlike the mouth: counted as 0)")
     for w in written:
         print(f"wrote     {w}")
     return 0

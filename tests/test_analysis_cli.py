@@ -1,0 +1,206 @@
+"""``jaxlips extract``: outputs, help, and bad input (one-line error, exit 2, no partial file)."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import shutil
+
+import cv2
+import numpy as np
+import pytest
+
+from analysis import AnalysisError, read_csv
+
+try:  # the main program; its other subcommands are built alongside
+    from jaxlips.cli import main as _jaxlips_main
+except ImportError:  # pragma: no cover
+    _jaxlips_main = None
+
+
+def _fallback_main(argv):
+    from analysis.cli import add_parser
+
+    parser = argparse.ArgumentParser(prog="jaxlips")
+    add_parser(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except (AnalysisError, FileNotFoundError) as exc:
+        import sys
+
+        print(f"jaxlips {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+def cli(argv, capsys):
+    """Run ``jaxlips`` in-process; returns (exit status, stdout, stderr)."""
+    run = _jaxlips_main or _fallback_main
+    try:
+        rc = run(argv)
+    except SystemExit as exc:  # argparse
+        rc = exc.code
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+@pytest.fixture
+def grid(shared):
+    return shared("data", "real", "grid", "bbaf2n.mpg")
+
+
+def test_all_outputs(grid, tmp_path, capsys):
+    files = {k: tmp_path / f"x.{e}" for k, e in (("out", "csv"), ("plot", "png"), ("overlay", "jpg"), ("json", "json"))}
+    rc, out, err = cli(["extract", str(grid), *sum(([f"--{k}", str(v)] for k, v in files.items()), [])], capsys)
+    assert rc == 0, err
+    assert "auto" in out and "threshold" in out and "wrote" in out
+    assert err == ""  # not a terminal: no progress line, and no warnings
+    with open(files["out"], newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 75
+    assert {"frame", "t", "count", "area", "width", "height", "total_area"} <= set(rows[0])
+    t = np.array([float(r["t"]) for r in rows])
+    assert np.allclose(np.diff(t), 0.04)
+    curves = read_csv(files["out"])
+    assert curves.count.max() >= 1
+    doc = json.loads(files["json"].read_text())
+    assert len(doc["frames"]) == 75
+    assert f"box       {','.join(map(str, doc['box']))}" in out  # the box used is reported
+    assert any(o["id"] >= 1 for f in doc["frames"] for o in f["openings"])
+    for k in ("plot", "overlay"):
+        img = cv2.imread(str(files[k]))
+        assert img is not None and img.shape[0] > 100 and img.shape[1] > 400
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(p.name for p in files.values())
+
+
+def test_given_box_fixed_threshold_and_progress(grid, tmp_path, capsys):
+    out = tmp_path / "c.csv"
+    rc, stdout, err = cli(
+        ["extract", str(grid), "--box", "135,197,48,44", "--threshold", "70", "--teeth", "--hull",
+         "--out", str(out), "--progress"], capsys)
+    assert rc == 0, err
+    assert "frames" in err and "75/75" in err  # the progress line
+    assert "135,197,48,44" in stdout and "threshold 70 (fixed)" in stdout
+    assert len(read_csv(out)) == 75
+
+
+def test_help_explains_every_option(capsys):
+    rc, out, _ = cli(["extract", "--help"], capsys)
+    assert rc == 0
+    for opt in ("--box", "--threshold", "--teeth", "--hull", "--out", "--plot", "--overlay", "--json",
+                "--progress", "--no-progress", "--work-width", "--min-area", "--no-mouth-check"):
+        assert opt in out
+    assert "automatic threshold" in out and "auto box" in out
+
+
+def _error(argv, capsys, match):
+    rc, out, err = cli(argv, capsys)
+    assert rc == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert match in lines[0], lines[0]
+    return lines[0]
+
+
+def test_missing_file(tmp_path, capsys):
+    _error(["extract", str(tmp_path / "nope.mp4"), "--out", str(tmp_path / "c.csv")], capsys, "no such file")
+    assert not (tmp_path / "c.csv").exists()
+
+
+def test_not_a_video(tmp_path, capsys):
+    p = tmp_path / "notes.mp4"
+    p.write_text("this is not a video\n" * 20)
+    _error(["extract", str(p), "--out", str(tmp_path / "c.csv")], capsys, "cannot open")
+    _error(["extract", str(tmp_path)], capsys, "is a folder")
+    assert not (tmp_path / "c.csv").exists()
+
+
+def test_truncated_mp4_is_an_error(shared, tmp_path, capsys):
+    data = shared("data", "real", "pyfeat", "single_face.mp4").read_bytes()
+    p = tmp_path / "cut.mp4"
+    p.write_bytes(data[: len(data) // 2])  # the index (moov atom) is at the end
+    out = tmp_path / "c.csv"
+    out.write_text("previous run\n")
+    _error(["extract", str(p), "--out", str(out)], capsys, "cannot open")
+    assert out.read_text() == "previous run\n"  # untouched
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["c.csv", "cut.mp4"]
+
+
+def test_truncated_mpeg_gives_the_decodable_frames(grid, tmp_path, capsys):
+    p = tmp_path / "cut.mpg"
+    data = grid.read_bytes()
+    p.write_bytes(data[: len(data) // 2])
+    out = tmp_path / "c.csv"
+    rc, stdout, err = cli(["extract", str(p), "--out", str(out)], capsys)
+    assert rc == 0, err
+    n = len(read_csv(out))
+    assert 20 <= n < 75  # what could be decoded, no crash
+    assert "Traceback" not in err
+
+
+def test_zero_frame_video(tmp_path, capsys):
+    p = tmp_path / "empty.avi"
+    w = cv2.VideoWriter(str(p), cv2.VideoWriter_fourcc(*"MJPG"), 25, (64, 48))
+    w.release()
+    assert p.exists()
+    line = _error(["extract", str(p), "--box", "0,0,32,16", "--out", str(tmp_path / "c.csv")], capsys, "")
+    assert "no decodable frames" in line or "cannot open" in line
+    assert not (tmp_path / "c.csv").exists()
+
+
+def test_box_outside_the_frame(grid, tmp_path, capsys):
+    _error(["extract", str(grid), "--box", "300,250,100,50", "--out", str(tmp_path / "c.csv")], capsys,
+           "lies outside the 360x288 frame")
+    assert not (tmp_path / "c.csv").exists()
+
+
+def test_bad_box_and_threshold_syntax(grid, capsys):
+    rc, _, err = cli(["extract", str(grid), "--box", "1,2,3"], capsys)
+    assert rc == 2 and "--box" in err
+    rc, _, err = cli(["extract", str(grid), "--threshold", "300"], capsys)
+    assert rc == 2 and "1 to 255" in err
+
+
+def test_output_folder_must_exist(grid, tmp_path, capsys):
+    _error(["extract", str(grid), "--out", str(tmp_path / "no" / "c.csv")], capsys, "output folder does not exist")
+    _error(["extract", str(grid), "--plot", str(tmp_path / "c.gif")], capsys, "unsupported image type")
+    _error(["extract", str(grid), "--out", str(tmp_path / "a"), "--json", str(tmp_path / "a")], capsys, "same file")
+
+
+def test_no_mouth_in_a_video(tmp_path, capsys):
+    p = tmp_path / "grey.avi"
+    w = cv2.VideoWriter(str(p), cv2.VideoWriter_fourcc(*"MJPG"), 25, (160, 120))
+    for _ in range(10):
+        w.write(np.full((120, 160, 3), 128, np.uint8))
+    w.release()
+    _error(["extract", str(p), "--out", str(tmp_path / "c.csv")], capsys, "found no mouth")
+    assert not (tmp_path / "c.csv").exists()
+    # with a box: frames with no visible mouth are count 0, not an error
+    rc, out, err = cli(["extract", str(p), "--box", "40,30,80,60", "--out", str(tmp_path / "c.csv")], capsys)
+    assert rc == 0, err
+    assert (read_csv(tmp_path / "c.csv").count == 0).all()
+
+
+def test_variable_frame_rate_uses_timestamps(shared, tmp_path, capsys):
+    src = shared("data", "real", "pyfeat", "noface_face.mov")
+    out = tmp_path / "c.csv"
+    rc, _, err = cli(["extract", str(src), "--box", "405,337,82,74", "--out", str(out)], capsys)
+    assert rc == 0, err
+    c = read_csv(out)
+    cap = cv2.VideoCapture(str(src))
+    ts = []
+    while cap.read()[0]:
+        ts.append(cap.get(cv2.CAP_PROP_POS_MSEC) / 1000)
+    assert len(c) == len(ts) == 169
+    assert np.allclose(c.t, ts, atol=2e-6)
+    assert np.ptp(np.diff(c.t)) > 0.01  # really variable
+
+
+def test_output_replaced_atomically(grid, tmp_path, capsys):
+    out = tmp_path / "c.csv"
+    out.write_text("old\n")
+    rc, _, err = cli(["extract", str(grid), "--out", str(out)], capsys)
+    assert rc == 0, err
+    assert out.read_text().startswith("frame,t,count")
+    shutil.rmtree(tmp_path)
