@@ -31,5 +31,5 @@ def run_demo(args: argparse.Namespace) -> int:
     u_ref = ref / "outputs" / f"{args.model}_U_final.txt"
     if not model.exists() or not u_ref.exists():
         raise JaxlipsError(f"the NiftySim reference data is not at {ref} (set $JAXLIPS_SHARED)")
-    ns = argparse.Namespace(model=model, out=None, dtype="float64", compare=u_ref, assembly="gather")
+    ns = argparse.Namespace(model=model, out=None, dtype="float64", compare=u_ref, assembly="scatter")
     return run_niftysim(ns)

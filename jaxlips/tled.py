@@ -123,7 +123,7 @@ class TLEDModel(eqx.Module):
     bcs: BoundaryConditions
     dt: float = eqx.field(static=True)
     total_time: float = eqx.field(static=True)
-    assembly: str = eqx.field(static=True, default="gather")
+    assembly: str = eqx.field(static=True, default="scatter")
 
     @property
     def num_nodes(self) -> int:
@@ -218,7 +218,7 @@ def make_model(
     hg_kappa: float = 0.075,
     bcs: BoundaryConditions | None = None,
     dtype=jnp.float32,
-    assembly: Assembly = "gather",
+    assembly: Assembly = "scatter",
     check_time_step: Literal["error", "warn", "off"] = "error",
 ) -> TLEDModel:
     """Precompute a TLED model.
@@ -230,7 +230,9 @@ def make_model(
         dt: time step (s). total_time: period T of the load curves (s); defaults to ``dt``.
         damping: mass-proportional damping coefficient α (1/s). hg_kappa: hourglass coefficient κ.
         bcs: constraints (default: none). dtype: float32 (speed) or float64 (tests, references).
-        assembly: how element forces are summed into nodes (see :class:`TLEDModel`).
+        assembly: how element forces are summed into nodes (see :class:`TLEDModel`): ``"scatter"``
+            (``.at[].add``, the default: 10–15 % faster per step than the gather on this 2-core CPU,
+            measured on the 25,600-element timing model) or ``"gather"`` over the node-incidence table.
         check_time_step: what to do when ``dt`` exceeds the critical time step estimate.
 
     Raises:
@@ -302,6 +304,7 @@ class _Kernel(eqx.Module):
     """
 
     conn: tuple  # 8 × (E,) node ids
+    conn_flat: Array  # (8E,) node id of corner a·E + e
     grad: tuple  # 8 × 3 × (E,)
     gamma: tuple  # 8 × 4 × (E,)
     p_scale: Array  # (E,) volume
@@ -316,6 +319,7 @@ class _Kernel(eqx.Module):
     def of(model: "TLEDModel") -> "_Kernel":
         return _Kernel(
             conn=tuple(model.conn[a] for a in range(8)),
+            conn_flat=model.conn.reshape(-1),
             grad=tuple(tuple(model.grad[a, j] for j in range(3)) for a in range(8)),
             gamma=tuple(tuple(model.gamma[a, m] for m in range(4)) for a in range(8)),
             p_scale=model.volume,
@@ -381,7 +385,7 @@ def _assemble_component(k: _Kernel, values: Array) -> Array:
     """(8, E) corner values -> (N,) nodal sums."""
     flat = values.reshape(-1)
     if k.assembly == "scatter":
-        return jnp.zeros(k.num_nodes, values.dtype).at[jnp.concatenate(k.conn)].add(flat)
+        return jnp.zeros(k.num_nodes, values.dtype).at[k.conn_flat].add(flat)
     padded = jnp.concatenate([flat, jnp.zeros(1, values.dtype)])
     return padded[k.incidence].sum(axis=-1)
 

@@ -32,7 +32,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "--compare", type=Path, default=None, metavar="U_REF.txt",
         help="a reference 'node ux uy uz' file (e.g. NiftySim's output) to report the difference to",
     )
-    p.add_argument("--assembly", choices=("gather", "scatter"), default="gather", help="force assembly method")
+    p.add_argument("--assembly", choices=("scatter", "gather"), default="scatter", help="force assembly method (default scatter)")
     p.set_defaults(func=run_niftysim)
     return p
 
