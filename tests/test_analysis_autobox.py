@@ -127,3 +127,16 @@ def test_auto_box_on_lip_closeup(shared):
     assert abs(b.w / hw - 1) <= 0.25, b
     assert abs((b.x + b.w / 2) - (hx + hw / 2)) <= 0.25 * hw
     assert b.y < hy < b.y + b.h
+
+
+@pytest.mark.parametrize("mouth_px", [200, 480])
+def test_simulator_render_at_rest(mouth_px):
+    """The simulator's own hard render of the mouth at rest (jaxlips.render, built alongside)."""
+    render_mod = pytest.importorskip("jaxlips.render")
+    mesh_mod = pytest.importorskip("jaxlips.mesh")
+    mesh = mesh_mod.mouth_mesh()
+    cam = render_mod.Camera.around_mouth(mesh, mouth_px)
+    img = render_mod.render_frame(mesh, mesh.nodes, None, cam)
+    x, y, w, h = render_mod.natural_box(mesh, cam)
+    b = auto_box([img] * 4).box
+    assert abs(b.x - x) <= 0.05 * w and abs(b.x + b.w - (x + w)) <= 0.05 * w, (b, (x, y, w, h))
