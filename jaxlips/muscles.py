@@ -15,7 +15,7 @@ Activation ``a(t)``: a smooth ramp, smoothstep 3x² − 2x³ of x = (t − onset
 (C¹, 0 before the onset, 1 after onset + rise).
 
 The default set (:func:`default_muscles`) is two symmetric pairs: levator labii superioris
-(lifts the upper lip) and depressor labii inferioris (lowers the lower lip), placed at x = ±4 mm (radius 8 mm), so the pull peaks at the centre of the mouth.
+(lifts the upper lip) and depressor labii inferioris (lowers the lower lip), placed at x = ±8 mm (radius 14 mm: they overlap over |x| < 6 mm), so the pull peaks at the centre of the mouth.
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ __all__ = [
 ]
 
 #: Default gain (m/s²): nonsticky opens to ~0.25 of the mouth width by 0.3 s (see :mod:`jaxlips.scene`).
-DEFAULT_MUSCLE_GAIN = 200.0
+DEFAULT_MUSCLE_GAIN = 80.0
 DEFAULT_ONSET = 0.0
 DEFAULT_RISE = 0.25
 
@@ -115,14 +115,14 @@ def muscle_weights(nodes: np.ndarray, muscle: Muscle, edge: float = 0.2) -> np.n
 def default_muscle_geometry(mesh) -> list[Muscle]:
     """Levator labii superioris and depressor labii inferioris pairs for a :class:`~jaxlips.mesh.LipMesh`.
 
-    Each is a cylinder of radius 8 mm whose axis runs along y at x = ±4 mm, z = 0.75·depth, from the
+    Each is a cylinder of radius 14 mm whose axis runs along y at x = ±8 mm, z = 0.75·depth, from the
     inner lip face (insertion, y = ±t/2) outward to 16 mm from the mouth line (origin): the cylinder
     covers the central lips and the skin above/below them. The fixed posterior surface and border
     nodes inside receive forces too but do not move.
     """
     t = mesh.saliva_thickness
     z = 0.75 * mesh.depth
-    x0, reach, r = 4e-3, 16e-3, 8e-3
+    x0, reach, r = 8e-3, 16e-3, 14e-3
     out = []
     for side, sx in (("left", -1.0), ("right", 1.0)):
         out.append(Muscle(f"levator_labii_superioris_{side}", (sx * x0, reach, z), (sx * x0, t / 2, z), r))

@@ -63,6 +63,8 @@ __all__ = [
     "DEFAULT_LAMBDA_MAX",
     "DEFAULT_DT",
     "OPEN_THRESHOLD",
+    "open_segments",
+    "count_openings",
 ]
 
 TISSUE_MU = 800.0
@@ -72,7 +74,7 @@ DAMPING = 80.0
 HG_KAPPA = 0.075
 DEFAULT_DT = 1e-5
 #: λ_max: λ_c = 1 + (λ_max − 1) g s. Calibrated so that the paper's glue values give its behaviour.
-DEFAULT_LAMBDA_MAX = 31.0
+DEFAULT_LAMBDA_MAX = 1.3
 #: A contour column is "open" where the opening (gap − rest gap) exceeds this (m).
 OPEN_THRESHOLD = 5e-4
 
@@ -108,6 +110,7 @@ class Scene(eqx.Module):
     saliva_elements: Array
     saliva_normal: Array
     saliva_position: Array
+    saliva_column: Array
     glue: Array
     glue_scale: Array
     lambda_max: Array
@@ -218,6 +221,7 @@ def make_scene(
         saliva_elements=jnp.asarray(mesh.saliva_elements, jnp.int32),
         saliva_normal=f(mesh.saliva_normal),
         saliva_position=f(mesh.saliva_position),
+        saliva_column=jnp.asarray(mesh.saliva_column, jnp.int32),
         glue=f(glue_field(mesh, glue)),
         glue_scale=f(glue_scale),
         lambda_max=f(lambda_max),
@@ -264,6 +268,27 @@ def contour_gap(scene: Scene, u: Array) -> Array:
     """Opening per contour column: y(upper) − y(lower) − rest gap = u_y(upper) − u_y(lower)
     (deformed, front edge; ``u`` (..., N, 3)). Positive = open."""
     return u[..., scene.upper_contour, 1] - u[..., scene.lower_contour, 1]
+
+
+def open_segments(scene: Scene, gap, damage, threshold: float = OPEN_THRESHOLD) -> np.ndarray:
+    """(F, C − 1) bool: contour segment c (between contour entries c and c + 1) is open when the mean
+    opening of its two ends exceeds ``threshold`` and no saliva strand of that column is intact
+    (an element with damage < 0.5 still ties the lips there). NumPy, for analysis and tests."""
+    gap = np.asarray(gap)
+    damage = np.asarray(damage)
+    seg = 0.5 * (gap[:, 1:] + gap[:, :-1]) > threshold
+    intact = np.zeros(seg.shape, bool)
+    cols = np.asarray(scene.saliva_column)
+    for s_idx, c in enumerate(cols):
+        intact[:, c] |= damage[:, s_idx] < 0.5
+    return seg & ~intact
+
+
+def count_openings(open_seg: np.ndarray) -> np.ndarray:
+    """(F,) number of separate open intervals per frame of an (F, C − 1) open-segment array."""
+    o = np.asarray(open_seg, bool)
+    starts = o & ~np.concatenate([np.zeros((o.shape[0], 1), bool), o[:, :-1]], axis=1)
+    return starts.sum(1)
 
 
 class _State(NamedTuple):

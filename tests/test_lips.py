@@ -1,0 +1,248 @@
+"""The sticky-lip model: saliva breaking, moisture, muscles, scenes and the paper's presets.
+
+Coarse mesh (284 elements), short runs. Scenario behaviour in float32 (as the CLI runs), gradients
+in float64 against central finite differences.
+"""
+
+from __future__ import annotations
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxlips.mesh import mouth_mesh
+from jaxlips.moisture import Moisture, moisture_at, stickiness
+from jaxlips.muscles import activation, default_muscles, muscle_weights, Muscle
+from jaxlips.saliva import break_threshold, central_patch_glue, damage_update, glue_field, layer_stretch, uniform_glue
+from jaxlips.scenarios import SCENARIOS, add_parser, broken_time, run_scenario, scenario_scene
+from jaxlips.scene import OPEN_THRESHOLD, count_openings, frame_time_step, make_scene, open_segments, simulate
+
+
+@pytest.fixture(scope="module")
+def coarse():
+    return mouth_mesh("coarse")
+
+
+def _open(gap):
+    return np.asarray(gap) > OPEN_THRESHOLD
+
+
+def _intervals(row):
+    """Open intervals (start, stop) of a boolean row."""
+    out, start = [], None
+    for i, v in enumerate(list(row) + [False]):
+        if v and start is None:
+            start = i
+        elif not v and start is not None:
+            out.append((start, i))
+            start = None
+    return out
+
+
+@pytest.fixture(scope="module")
+def runs(coarse):
+    out = {}
+    for name, dur in (("nonsticky", 0.3), ("single", 0.6), ("double", 0.8)):
+        scene, _ = scenario_scene(name, coarse)
+        tr = simulate(scene, dur)
+        out[name] = (scene, {k: np.asarray(getattr(tr, k)) for k in ("gap", "damage", "time", "moisture")})
+    return out
+
+
+# ---------------------------------------------------------------- units
+
+
+def test_frame_time_step_divides_the_frame_period():
+    dt, n = frame_time_step(60.0)
+    assert n == 1667 and dt <= 1e-5 and abs(n * dt - 1 / 60) < 1e-15
+    dt, n = frame_time_step(50.0)
+    assert n == 2000 and abs(dt - 1e-5) < 1e-18
+    with pytest.raises(ValueError):
+        frame_time_step(0.0)
+
+
+def test_moisture_exact_in_hard_limit_and_smooth_close():
+    m = Moisture.make(100.0, 100.0, 250.0, dtype=jnp.float64)
+    t = jnp.linspace(0.0, 1.0, 101)
+    exact = np.maximum(100.0 - 250.0 * np.asarray(t), 0.0)
+    np.testing.assert_array_equal(np.asarray(moisture_at(m, t, hard=True)), exact)
+    soft = np.asarray(moisture_at(m, t))
+    assert np.abs(soft - exact).max() < 1.0 * np.log(2) + 1e-12  # w ln 2 at the kink, w = 1
+    assert np.abs(soft - exact)[np.asarray(t) < 0.3].max() < 1e-9
+    s = np.asarray(stickiness(jnp.array([0.0, 50.0, 100.0, 150.0]), 100.0))
+    assert s[0] == 0 and s[2] == pytest.approx(1.0) and s[1] < 1 and s[3] < 1
+
+
+def test_damage_is_irreversible_and_hard_limit_is_a_switch():
+    d = jnp.array([0.0, 0.7, 1.0])
+    lam_c = break_threshold(jnp.array([0.1, 0.1, 0.1]), 1.0, 2.0)
+    np.testing.assert_allclose(np.asarray(lam_c), 1.1)
+    low = damage_update(d, jnp.array([1.0, 1.0, 1.0]), lam_c, 0.002)
+    assert np.all(np.asarray(low) >= np.asarray(d)) and float(low[0]) < 1e-12
+    hard = damage_update(jnp.zeros(3), jnp.array([1.05, 1.1001, 1.3]), lam_c, 0.002, hard=True)
+    np.testing.assert_array_equal(np.asarray(hard), [0.0, 1.0, 1.0])
+    # smooth -> hard as tau -> 0
+    soft = damage_update(jnp.zeros(3), jnp.array([1.05, 1.1001, 1.3]), lam_c, 1e-7)
+    np.testing.assert_allclose(np.asarray(soft), [0.0, 1.0, 1.0], atol=1e-6)
+
+
+def test_layer_stretch_is_norm_of_F_N_and_has_finite_gradient_at_zero():
+    rng = np.random.default_rng(0)
+    f = rng.normal(size=(4, 3, 3))
+    n = rng.normal(size=(4, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    lam = layer_stretch(jnp.asarray(np.moveaxis(f, 0, -1)), jnp.asarray(n))
+    np.testing.assert_allclose(np.asarray(lam), np.linalg.norm(np.einsum("sij,sj->si", f, n), axis=1), rtol=1e-12)
+    g = jax.grad(lambda a: layer_stretch(a * jnp.zeros((3, 3, 1)), jnp.asarray(n[:1])).sum())(1.0)
+    assert np.isfinite(g)
+
+
+def test_glue_fields(coarse):
+    s = len(coarse.saliva_elements)
+    np.testing.assert_array_equal(uniform_glue(coarse), np.full(s, 0.08))
+    g = central_patch_glue(coarse)
+    x = coarse.saliva_position
+    assert set(np.unique(g)) == {0.08, 0.18}
+    assert np.all(np.abs(x[g == 0.18]) < np.abs(x[g == 0.08]).min())
+    np.testing.assert_array_equal(glue_field(coarse, np.arange(s) * 0.01), np.arange(s) * 0.01)
+    with pytest.raises(ValueError):
+        glue_field(coarse, np.ones(s + 1))
+
+
+def test_muscles_pull_upper_lip_up_lower_lip_down(coarse):
+    ms = default_muscles(coarse, dtype=jnp.float64)
+    assert len(ms.names) == 4
+    p = np.asarray(ms.force_pattern(jnp.ones(coarse.num_nodes)))
+    y = coarse.nodes[:, 1]
+    assert np.all(p[1][y > 0] >= 0) and np.all(p[1][y < 0] <= 0) and p[1].max() > 0 and p[1].min() < 0
+    assert np.abs(p[0]).max() < 1e-12 and np.abs(p[2]).max() < 1e-12
+    a = np.asarray(activation(jnp.array([-1.0, 0.0, 0.125, 0.25, 1.0]), 0.0, 0.25))
+    np.testing.assert_allclose(a, [0, 0, 0.5, 1, 1])
+    w = muscle_weights(np.array([[0, 0.5, 0], [0, 0.5, 2.0], [0, 2, 0]]), Muscle("m", (0, 1, 0), (0, 0, 0), 1.0))
+    np.testing.assert_allclose(w, [1, 0, 0])
+
+
+# ---------------------------------------------------------------- scenarios (float32)
+
+
+def test_nonsticky_opens_over_almost_the_whole_width_at_once(runs):
+    scene, r = runs["nonsticky"]
+    op = _open(r["gap"])[:, 1:-1]  # the end entries are the corners, always closed
+    first = int(np.argmax(op.any(1)))
+    assert op[first + 3].mean() >= 0.8
+    height = r["gap"][-1].max() / scene.mouth_width
+    assert 0.15 <= height <= 0.35  # muscle calibration: ~0.2–0.3 of the width by 0.3 s
+
+
+def test_single_zippers_from_the_centre_to_the_corners(runs):
+    scene, r = runs["single"]
+    op = _open(r["gap"])
+    c = op.shape[1]
+    first = np.where(op.any(0), op.argmax(0), 10**6)
+    inner = first[1:-1]
+    mid = (c - 1) / 2
+    dist = np.abs(np.arange(1, c - 1) - mid)
+    centre = inner[dist == dist.min()].min()
+    outer = inner[dist == dist.max()].min()
+    assert centre < outer  # opens at the centre first, the corners last
+    order = np.argsort(dist, kind="stable")
+    assert np.all(np.diff(inner[order]) >= -1)  # monotone away from the centre (one-frame slack)
+    # zippering is gradual: the first open frame is not already (almost) the whole width
+    f0 = int(np.argmax(op.any(1)))
+    assert op[f0, 1:-1].mean() < 0.5
+    assert np.all(np.diff(r["damage"], axis=0) >= 0)  # irreversible
+
+
+def test_double_has_two_openings_then_one(runs):
+    scene, r = runs["double"]
+    op = open_segments(scene, r["gap"], r["damage"])
+    n_open = count_openings(op)
+    two = np.flatnonzero(n_open == 2)
+    assert two.size > 0, n_open
+    later = np.flatnonzero(n_open == 1)
+    assert later.size > 0 and later.max() > two.min(), n_open
+
+
+def test_intact_layer_holds_broken_layer_separates(coarse):
+    held, _ = scenario_scene("single", coarse, lambda_max=100.0)
+    freed, _ = scenario_scene("nonsticky", coarse)
+    g_held = np.asarray(simulate(held, 0.2).gap)
+    g_free = np.asarray(simulate(freed, 0.2).gap)
+    assert g_held.max() < 0.25 * OPEN_THRESHOLD
+    assert g_free[-1].max() > 20 * OPEN_THRESHOLD
+
+
+def test_evaporation_opens_earlier(coarse):
+    wet, _ = scenario_scene("single", coarse, lambda_max=1.6)
+    dry, _ = scenario_scene("single", coarse, lambda_max=1.6, evaporation_rate=300.0)
+    tw = np.asarray(simulate(wet, 0.3).gap)
+    td = np.asarray(simulate(dry, 0.3).gap)
+    fw = int(np.argmax(_open(tw).any(1))) if _open(tw).any() else 10**6
+    fd = int(np.argmax(_open(td).any(1)))
+    assert fd < fw  # drying below the critical moisture lowers the stickiness: the lips part sooner
+
+
+def test_hard_run_moisture_is_exact(coarse):
+    scene, _ = scenario_scene("single", coarse, evaporation_rate=4000.0, hard=True)
+    tr = simulate(scene, 3 / 60)
+    t = np.asarray(tr.time)
+    np.testing.assert_allclose(np.asarray(tr.moisture), np.maximum(100.0 - 4000.0 * t, 0.0)[:, None] * np.ones((1, 24)), rtol=1e-6, atol=0)
+    d = np.asarray(tr.damage)
+    assert set(np.unique(d)) <= {0.0, 1.0}
+
+
+# ---------------------------------------------------------------- gradients (float64)
+
+
+def test_jvp_matches_central_differences(coarse):
+    base, _ = scenario_scene(
+        "single", coarse, initial_moisture=60.0, evaporation_rate=100.0, dtype=jnp.float64
+    )
+    frames = np.array([5, 7, 9])
+    n = int(frames.max()) + 1
+
+    def measure(glue_scale, phi, lam_max):
+        s = base.with_params(glue_scale=glue_scale, evaporation_rate=phi, lambda_max=lam_max)
+        gap = simulate(s, n_frames=n).gap
+        return gap[frames].sum(axis=1)
+
+    p0 = (jnp.asarray(1.0), jnp.asarray(100.0), jnp.asarray(float(base.lambda_max)))
+    f0 = np.asarray(measure(*p0))
+    assert np.all(np.abs(f0) > 0)
+    steps = (1e-4, 1e-2, 1e-5)
+    for k, h in enumerate(steps):
+        tangent = tuple(jnp.asarray(1.0 if i == k else 0.0) for i in range(3))
+        _, jv = jax.jvp(measure, p0, tangent)
+        up = tuple(p + (h if i == k else 0.0) for i, p in enumerate(p0))
+        dn = tuple(p - (h if i == k else 0.0) for i, p in enumerate(p0))
+        fd = (np.asarray(measure(*up)) - np.asarray(measure(*dn))) / (2 * h)
+        jv = np.asarray(jv)
+        assert np.linalg.norm(fd) > 0
+        rel = np.linalg.norm(jv - fd) / np.linalg.norm(fd)
+        assert rel <= 1e-4, (k, jv, fd, rel)
+
+
+# ---------------------------------------------------------------- CLI
+
+
+def test_simulate_command_writes_npz_and_summary(tmp_path):
+    import argparse
+
+    parser = argparse.ArgumentParser()
+    sub = parser.add_subparsers(dest="command")
+    add_parser(sub)
+    args = parser.parse_args(
+        ["simulate", "single", "--resolution", "coarse", "--duration", "0.05", "--out", str(tmp_path),
+         "--glue-strength", "0.1", "--lambda-max", "1.5", "--evaporation-rate", "1", "--initial-moisture", "90"]
+    )
+    assert args.func(args) == 0
+    data = np.load(tmp_path / "single.npz")
+    assert data["positions"].shape == (3, 510, 3) and data["damage"].shape == (3, 24)
+    summary = json.loads((tmp_path / "single.json").read_text())
+    assert summary["frames"] == 3 and summary["parameters"]["glue_strength"] == 0.1
+    assert summary["parameters"]["lambda_max"] == 1.5 and summary["parameters"]["initial_moisture"] == 90
+    assert summary["mouth_width"] == pytest.approx(0.05) and len(summary["saliva_broken_frame"]) == 24
+    assert not list(tmp_path.glob(".tmp-*"))
