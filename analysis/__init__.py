@@ -9,11 +9,14 @@ Public API (everything else is internal)::
 
     extract(source, *, box="auto", threshold="auto", teeth=False, hull=False,
             work_width=200, min_area=5e-4, fps=None, channel_order="bgr",
-            progress=None, on_frame=None) -> Curves
-        source: video path, or an iterable of (H, W[, 3]) images / (t, image) pairs / Frames.
-    Curves: arrays frame, t (s), count, area, width, height, total_area (n_frames,);
-        d_width, d_area (frame differences); openings[i] (k, 7) and ids[i] (k,) per frame;
-        events (merge/split); box (Box used); mouth_width_px; info (threshold, auto box, ...).
+            check_mouth=True, progress=None, on_frame=None) -> Curves
+        source: video path, or an iterable of (H, W[, 3]) images / (t, image) pairs / Frames
+        (BGR unless channel_order="rgb"; bare images get t = index / fps, fps default 60).
+    Curves: arrays frame, t (s), count, area, width, height, total_area (n_frames,), all
+        normalised by the mouth width W = box width (area by W**2), largest opening, 0 if none;
+        visible (bool: the mouth check passed); d_width, d_area (frame differences);
+        openings[i] (k, 7: OPENING_COLUMNS) and ids[i] (k,) per frame; events (merge/split);
+        box (Box used); mouth_width_px; info (threshold and its rule, auto box, kernel, ...).
     write_csv(curves, path), read_csv(path) -> Curves   (read_csv names missing columns)
     write_json(curves, path), read_json(path) -> Curves
     l2_distance(t_a, y_a, t_b, y_b, *, continuous=False) -> float   (resamples if times differ)

@@ -3,25 +3,38 @@
 ``preprocess`` turns the cropped BGR box into a blurred greyscale image at the *work scale*;
 ``dark_mask`` thresholds it (dark = opening); ``find_openings`` returns the top-level contours.
 
-Work scale. Mouths wider than ``CANONICAL_WIDTH`` px are first shrunk (``cv2.INTER_AREA``, a
-box average) so that the box is ``CANONICAL_WIDTH`` px wide; narrower mouths are processed at their
-own resolution (never enlarged). Every metric is normalised by the mouth width, so the shrink
-changes the metrics only through resolution; the median kernel is scaled with the width that is
-actually processed. The choice of 200 px is a measurement, not a guess (``benchmarks/
-bench_analysis.py``, "work-width sweep", 1080p video of the TaL close-up enlarged to an 800 px
-mouth, 298 frames, kernel 11 at full size; errors relative to the full-resolution run for frames
-where the largest opening is at least 2 % of the mouth width high):
+Work scale. A box at least twice ``CANONICAL_WIDTH`` (200 px) wide is shrunk by the integer
+factor ``k = floor(w / 200)`` with ``cv2.INTER_AREA`` (an exact k x k box average; the last
+``w % k`` columns, at the right mouth corner, are dropped), so the processed mouth is 200-400 px
+wide; narrower mouths are processed at their own resolution (never enlarged). For even ``k >= 4``
+only every second row is read (a k x k/2 average: half the memory traffic, which is what the
+shrink costs). Metrics are divided by the mouth width in work pixels, ``w / k``, so the shrink
+changes them only through resolution, and the median kernel is scaled with that width.
 
-================  ======================  ====================  =============
-work width (px)   median |error|, area    95th pct, area        analysis fps
-================  ======================  ====================  =============
-100               see the benchmark note  (run it to refresh)
-200               0.2-0.4 %               ~1 %                  ~2,500
-400               ~0.2 %                  <1 %                  ~700
-================  ======================  ====================  =============
+Why 200 px: ``benchmarks/bench_analysis.py`` compares each work width with the full-resolution
+run (kernel 11 at 800 px) on 298 frames of an 800 px mouth, both the TaL lip close-up enlarged
+4.1x and a synthetic anti-aliased mouth; median over the frames whose largest opening is at least
+0.005 W^2 of the per-frame relative error of area / width / height, and the analysis rate on one
+OpenCV thread (frames already decoded; rates vary by about +-40 % from run to run here):
 
-(the exact figures are printed by the benchmark; 200 px is the smallest width meeting the 1 %
-target at the 95th percentile on that clip, and runs about 6x faster than 400 px.)
+==========  ======  ====================  ====================  ============
+work width  kernel  TaL: area/width/hgt   synthetic             analysis fps
+==========  ======  ====================  ====================  ============
+100         3       3.0 / 4.9 / 4.0 %     0.7 / 0.5 / 1.8 %     ~2,500
+133         3       1.5 / 2.6 / 2.6 %     0.4 / 0.2 / 1.5 %     ~2,200
+160         3       0.9 / 1.5 / 1.5 %     0.4 / 0.5 / 1.2 %     ~1,300
+**200**     3       1.1 / 0.6 / 1.5 %     0.2 / 0.2 / 0.9 %     ~2,200
+266         3       0.4 / 0.6 / 0.9 %     0.2 / 0.3 / 1.0 %     ~1,600
+400         5       1.4 / 0.3 / 0.8 %     0.1 / 0.2 / 0.8 %     ~1,400
+800 (full)  11      0                     0                     38
+==========  ======  ====================  ====================  ============
+
+200 px is the narrowest width at which area and width stay within about 1 % of the full-resolution
+run on both clips (and every curve's mean absolute difference is below 0.8 % of its maximum);
+height is resolution-limited (one work pixel is 0.5 % of W, on openings 0.03-0.15 W high), and the
+95th percentiles are several per cent, set by frames whose thresholded region changes topology (a
+bridge one pixel thick holds or breaks). Wider work widths are not clearly better on the TaL clip
+(kernel 5 at 400 px blurs less than the full-resolution 11 scaled, 5.5) and cost more.
 
 Grey. Rec 601 luma ``Y = 0.299 R + 0.587 G + 0.114 B`` (``cv2.COLOR_BGR2GRAY``).
 
@@ -64,13 +77,14 @@ __all__ = [
     "median_kernel",
     "make_segmentation",
     "shrink",
+    "median_blur",
     "preprocess",
     "dark_mask",
     "find_openings",
 ]
 
 CANONICAL_WIDTH = 200
-"""Mouth width (px) at which wider mouths are processed; see the module docstring."""
+"""Mouths at least twice this wide (px) are shrunk by an integer factor to 200-400 px; see above."""
 
 MIN_AREA = 5e-4
 """Smallest opening kept, as a fraction of the squared mouth width (0.05 % of w**2)."""
@@ -168,6 +182,20 @@ def shrink(image: np.ndarray, seg: Segmentation) -> np.ndarray:
     return cv2.resize(image[: h * k, : w * k], (w, h), interpolation=cv2.INTER_AREA)
 
 
+_NARROW = 80
+
+
+def median_blur(grey: np.ndarray, k: int) -> np.ndarray:
+    """``cv2.medianBlur`` (replicated border); images narrower than 80 px are first padded on the
+    right by replication, which gives the same result: OpenCV 5.1's 3x3 median takes 40-170 us on
+    a 50 px wide image (a GRID mouth) but 3 us at 80 px and wider (measured on this machine)."""
+    w = grey.shape[1]
+    if w >= _NARROW:
+        return cv2.medianBlur(grey, k)
+    wide = cv2.copyMakeBorder(grey, 0, 0, 0, _NARROW - w, cv2.BORDER_REPLICATE)
+    return cv2.medianBlur(wide, k)[:, :w]
+
+
 def preprocess(crop: np.ndarray, seg: Segmentation) -> tuple[np.ndarray, np.ndarray | None]:
     """Cropped box (h, w, 3) uint8 BGR -> (blurred grey, teeth mask or None), both
     (work_h, work_w) uint8 at the work scale; the teeth mask (255 = teeth) only with ``seg.teeth``."""
@@ -176,7 +204,7 @@ def preprocess(crop: np.ndarray, seg: Segmentation) -> tuple[np.ndarray, np.ndar
         grey = cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY)
         hsv = cv2.cvtColor(crop, cv2.COLOR_BGR2HSV)
         teeth = cv2.inRange(hsv, (0, 0, seg.teeth_val_min), (180, seg.teeth_sat_max, 255))
-        return cv2.medianBlur(grey, seg.kernel), cv2.medianBlur(teeth, seg.kernel)
+        return median_blur(grey, seg.kernel), median_blur(teeth, seg.kernel)
     k = seg.factor
     if k >= 4 and k % 2 == 0:
         # read every second row: a k x k/2 average instead of k x k, half the memory traffic
@@ -185,7 +213,7 @@ def preprocess(crop: np.ndarray, seg: Segmentation) -> tuple[np.ndarray, np.ndar
         grey = cv2.resize(grey, (w, h), interpolation=cv2.INTER_AREA)
     else:
         grey = shrink(cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY), seg)
-    return cv2.medianBlur(grey, seg.kernel), None
+    return median_blur(grey, seg.kernel), None
 
 
 def dark_mask(grey: np.ndarray, threshold: int, teeth: np.ndarray | None = None) -> np.ndarray:

@@ -17,17 +17,21 @@ remaining frames (the lip/skin level), ``R`` = the 90th percentile of the
 darkest cavity seen), the threshold is
 
 * ``T = (R + C) / 2`` when the window holds both closed and open frames (``R - C >= 0.15 L``);
-* otherwise ``T = min(C - 0.15 L, 0.35 L)`` (no frame of the window is called open unless it is
-  clearly darker than all of them; 0.35 L is the darkest cavity level seen on the test clips
-  relative to their lips), and at least 1.
+* otherwise (the window shows no open mouth) ``T = min(C - 0.15 L, 0.35 L)``: a later frame
+  has an opening only where it is clearly darker than anything seen in the window, and darker
+  than 0.35 L (a cavity level: the open cavities of the test clips are 0-0.48 L).
+
+``T`` is at least 1.
 
 A pixel is *dark* (opening) when its blurred grey value is ``< T``.
 
 Why: a fixed fraction of the lip level does not separate closed from open mouths across videos:
 on the GRID clips (40 px mouths) the closed mouth line is ~0.6 L and the open cavity 0.35-0.45 L,
 while on the 60 fps TaL close-up the closed line is 0.3-0.45 L and the cavity 0-0.15 L. The
-midpoint between the closed and the open levels of the same video separates both (T ~ 70 on
-GRID speaker s1, ~ 23 on TaL).
+midpoint between the closed and the open levels of the same video separates both (T = 63-70 on
+GRID speaker s1 with the auto box, 17 on TaL). It cannot separate what overlaps: on TaL a few
+nearly closed frames are as dark as a barely open one (frame 256 vs 16), so the curves there start
+a frame or two late.
 """
 
 from __future__ import annotations

@@ -302,3 +302,36 @@ def test_timestamps_from_pairs_and_bad_frames():
         extract([img, np.zeros((10, 10, 3), np.uint8)], box=box, threshold=THR)
     with pytest.raises(AnalysisError, match="threshold"):
         extract([img], box=box, threshold=0)
+
+
+@pytest.mark.parametrize("shape,k", [((45, 50), 3), ((44, 79), 3), ((30, 20), 5), ((60, 200), 3)])
+def test_median_blur_padding_is_exact(shape, k):
+    from analysis.segment import median_blur
+
+    g = np.random.default_rng(1).integers(0, 256, shape, dtype=np.uint8)
+    assert np.array_equal(median_blur(g, k), cv2.medianBlur(g, k))
+
+
+def test_memory_does_not_grow_with_video_length():
+    """Frames are streamed: peak memory for 600 frames is about that for 150 (each frame is
+    0.9 MB, so keeping them would add > 400 MB)."""
+    import tracemalloc
+
+    base, box = scene(200)
+    cx, cy = centre(box)
+
+    def video(n):
+        for i in range(n):
+            f = base.copy()
+            if i % 20 > 5:
+                cv2.ellipse(f, (cx, cy), (60, 3 + i % 20), 0, 0, 360, CAVITY, -1)
+            yield np.pad(f, ((0, 480 - f.shape[0]), (0, 640 - f.shape[1]), (0, 0)))
+
+    peaks = []
+    for n in (150, 600):
+        tracemalloc.start()
+        c = extract(video(n), box=box, fps=60)
+        peaks.append(tracemalloc.get_traced_memory()[1])
+        tracemalloc.stop()
+        assert len(c) == n and c.count.max() == 1
+    assert peaks[1] < peaks[0] + 20e6, peaks
