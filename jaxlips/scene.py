@@ -272,15 +272,19 @@ def contour_gap(scene: Scene, u: Array) -> Array:
 
 def open_segments(scene: Scene, gap, damage, threshold: float = OPEN_THRESHOLD) -> np.ndarray:
     """(F, C − 1) bool: contour segment c (between contour entries c and c + 1) is open when the mean
-    opening of its two ends exceeds ``threshold`` and no saliva strand of that column is intact
-    (an element with damage < 0.5 still ties the lips there). NumPy, for analysis and tests."""
+    opening of its two ends exceeds ``threshold`` and the saliva of that column is not intact
+    (mean damage over its layers < 0.5 still ties the lips there). NumPy, for analysis and tests."""
     gap = np.asarray(gap)
     damage = np.asarray(damage)
     seg = 0.5 * (gap[:, 1:] + gap[:, :-1]) > threshold
-    intact = np.zeros(seg.shape, bool)
     cols = np.asarray(scene.saliva_column)
-    for s_idx, c in enumerate(cols):
-        intact[:, c] |= damage[:, s_idx] < 0.5
+    total = np.zeros(seg.shape)
+    count = np.zeros(seg.shape[1])
+    np.add.at(total.T, cols, damage.T)
+    np.add.at(count, cols, 1.0)
+    glued = count > 0
+    intact = np.zeros(seg.shape, bool)
+    intact[:, glued] = total[:, glued] / count[glued] < 0.5
     return seg & ~intact
 
 
