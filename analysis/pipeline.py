@@ -1,10 +1,12 @@
 """The whole analysis of one video: frames in, :class:`~analysis.curves.Curves` out, streamed.
 
 Per frame: crop the box, check the mouth is still in it, preprocess at the work scale (grey,
-teeth, median blur), threshold, top-level contours, metrics, tracking. Memory is bounded: besides the per-frame numbers that make
-up the result, only the calibration window of the automatic threshold and of the mouth check (at most
-``CALIBRATION_FRAMES`` small work-scale grey images) and, for ``box="auto"`` on a one-shot iterator, its first
-``SCAN_FRAMES`` frames are held.
+teeth, median blur), threshold, top-level contours, metrics, tracking.
+
+Memory is bounded: besides the per-frame numbers that make up the result, only the calibration
+window of the automatic threshold and of the mouth check (at most ``CALIBRATION_FRAMES`` small
+work-scale grey images, plus the frames before an auto box's first rest frame) and, for
+``box="auto"`` on a one-shot iterator, its first ``SCAN_FRAMES`` frames are held.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._errors import AnalysisError
-from .autobox import SCAN_FRAMES, SCAN_S, AutoBox, sample_frames, auto_box, find_mouth_box, SAMPLES
+from .autobox import SAMPLES, SCAN_FRAMES, SCAN_S, AutoBox, auto_box, find_mouth_box, sample_frames
 from .curves import Curves
 from .metrics import measure_openings
 from .presence import Reference, box_colour, is_visible, reference_colour
@@ -32,7 +34,7 @@ from .segment import (
     preprocess,
     shrink,
 )
-from .threshold import CALIBRATION_FRAMES, CALIBRATION_S, ThresholdChoice, auto_threshold, dark_level
+from .threshold import CALIBRATION_FRAMES, CALIBRATION_S, ThresholdChoice, auto_threshold, grey_levels
 from .tracking import Event, TrackState, track_step
 from .video import Frame, is_path, iter_frames
 
@@ -214,10 +216,8 @@ def extract(
     gate = (lambda ycc: is_visible(ref, ycc)) if check_mouth else (lambda ycc: True)
     if fixed is None:
         seen = [b for b in window if gate(b[2])] or window
-        choice = auto_threshold(
-            np.array([dark_level(b[1][0], seg.min_area_px) for b in seen]),
-            np.array([float(np.median(b[1][0])) for b in seen]),
-        )
+        levels = np.array([grey_levels(b[1][0], seg.min_area_px) for b in seen], dtype=float)
+        choice = auto_threshold(levels[:, 0], levels[:, 1])
     else:
         choice = ThresholdChoice(value=fixed, rule="fixed")
     thr = choice.value

@@ -45,6 +45,7 @@ __all__ = [
     "CALIBRATION_FRAMES",
     "ThresholdChoice",
     "dark_level",
+    "grey_levels",
     "auto_threshold",
 ]
 
@@ -69,8 +70,15 @@ class ThresholdChoice:
 
 def dark_level(grey: np.ndarray, k: float) -> int:
     """Grey value of the ``ceil(k)``-th darkest pixel of ``grey`` (uint8 array)."""
-    counts = np.bincount(grey.ravel(), minlength=256)
-    return int(np.searchsorted(np.cumsum(counts), max(1, int(np.ceil(k)))))
+    return grey_levels(grey, k)[0]
+
+
+def grey_levels(grey: np.ndarray, k: float) -> tuple[int, int]:
+    """(dark level, median) of a uint8 image from one histogram: the grey values of its
+    ``ceil(k)``-th darkest pixel and of its middle pixel (the lower median)."""
+    cum = np.cumsum(np.bincount(grey.ravel(), minlength=256))
+    dark, med = np.searchsorted(cum, [max(1, int(np.ceil(k))), (int(cum[-1]) + 1) // 2])
+    return int(dark), int(med)
 
 
 def auto_threshold(dark_levels: np.ndarray, medians: np.ndarray) -> ThresholdChoice:

@@ -16,12 +16,14 @@
 5. End to end on the 15 GRID clips (360x288, 25 fps): decoding alone vs ``extract`` with a
    given box (found once, untimed, by ``--box auto``), and with ``--box auto`` timed too.
 
-Prints a table per part and a final one-line summary.
+Prints a table per part and a final one-line summary. End-to-end timings alternate decoding-only
+and extract runs and keep the best of each, since other jobs may share the machine.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import tempfile
 import time
@@ -70,6 +72,21 @@ def decode_only(path: Path) -> tuple[int, float]:
     for _ in iter_frames(path):
         n += 1
     return n, time.perf_counter() - t0
+
+
+def best_pair(k: int, fa, fb):
+    """Best (smallest) times of ``fa`` and ``fb`` over ``k`` alternating runs: robust to the
+    load drifting while the benchmark runs (other jobs share this machine's two cores)."""
+    ta = tb = float("inf")
+    out = None
+    for _ in range(k):
+        t0 = time.perf_counter()
+        out = fa()
+        ta = min(ta, time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        fb()
+        tb = min(tb, time.perf_counter() - t0)
+    return ta, tb, out
 
 
 def best_of(k: int, fn):
@@ -143,13 +160,16 @@ def sweep(label: str, crops: list[np.ndarray], reps: int) -> dict:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="fewer frames and repeats (smoke run)")
+    ap.add_argument("--no-sweep", action="store_true", help="skip the work-width sweep (parts 2-3)")
     args = ap.parse_args()
     if not TAL.exists():
         raise SystemExit(f"shared data missing: {TAL}")
     n_max = 120 if args.quick else 298
     reps = 1 if args.quick else 3
     cv2.setNumThreads(1)  # "on one core"
-    print(f"OpenCV {cv2.__version__}, {cv2.getNumThreads()} OpenCV thread(s)")
+    load = os.getloadavg()
+    print(f"OpenCV {cv2.__version__}, {cv2.getNumThreads()} OpenCV thread(s); load average "
+          f"{load[0]:.2f} on {os.cpu_count()} CPUs (timings are only meaningful on an idle machine)")
 
     with tempfile.TemporaryDirectory() as tmp:
         big = Path(tmp) / "tal_1080p.mp4"
@@ -160,22 +180,24 @@ def main() -> int:
         n = len(crops)
 
         # 2. work-width sweep (analysis only)
-        rows = sweep("TaL close-up enlarged to an 800 px mouth", crops, reps)
-        syn_rows = sweep("synthetic anti-aliased 800 px mouth", synthetic_mouth(n), reps)
-        thr = 20
-
-        # 3. naive: full resolution, kernel 11, 1000x500 crop
-        wide = [c[:500, : min(1000, c.shape[1])] for c in crops[: min(n, 60)]]
-        pad = [np.pad(c, ((0, 500 - c.shape[0]), (0, 1000 - c.shape[1]), (0, 0)), mode="edge") for c in wide]
-        dt, _ = best_of(1, lambda: extract(pad, box=(0, 0, 1000, 500), threshold=thr, work_width=None,
-                                           check_mouth=False))
-        naive_fps = len(pad) / dt
-        print(f"\nnaive pipeline (full resolution, kernel 11, 1000x500 crop): {naive_fps:.0f} fps")
-        del crops, pad, wide
+        if args.no_sweep:
+            rows = syn_rows = None
+            naive_fps = float("nan")
+        else:
+            rows = sweep("TaL close-up enlarged to an 800 px mouth", crops, reps)
+            syn_rows = sweep("synthetic anti-aliased 800 px mouth", synthetic_mouth(n), reps)
+            # 3. naive: full resolution, kernel 11, 1000x500 crop
+            wide = [c[:500, : min(1000, c.shape[1])] for c in crops[: min(n, 60)]]
+            pad = [np.pad(c, ((0, 500 - c.shape[0]), (0, 1000 - c.shape[1]), (0, 0)), mode="edge") for c in wide]
+            dt, _ = best_of(1, lambda: extract(pad, box=(0, 0, 1000, 500), threshold=20, work_width=None,
+                                               check_mouth=False))
+            naive_fps = len(pad) / dt
+            print(f"\nnaive pipeline (full resolution, kernel 11, 1000x500 crop): {naive_fps:.0f} fps")
+            del pad, wide
+        del crops
 
         # 4. end to end, 1080p
-        dec_t, (n_dec, _) = best_of(reps, lambda: decode_only(big))
-        e2e_t, _ = best_of(reps, lambda: extract(big, box=box))
+        dec_t, e2e_t, (n_dec, _) = best_pair(2 * reps, lambda: decode_only(big), lambda: extract(big, box=box))
         over_1080 = e2e_t / dec_t - 1
         print(f"\n1080p end to end ({n_dec} frames): decode only {n_dec / dec_t:.0f} fps, "
               f"extract {n_dec / e2e_t:.0f} fps, analysis adds {100 * over_1080:.1f} %")
@@ -185,8 +207,7 @@ def main() -> int:
     frames = 0
     dec_total = e2e_total = auto_total = 0.0
     for p in GRID:
-        dt, (k, _) = best_of(reps, lambda: decode_only(p))
-        et, _ = best_of(reps, lambda: extract(p, box=boxes[p]))
+        dt, et, (k, _) = best_pair(2 * reps, lambda: decode_only(p), lambda: extract(p, box=boxes[p]))
         at, _ = best_of(1, lambda: extract(p))
         frames += k
         dec_total += dt
@@ -198,14 +219,16 @@ def main() -> int:
           f"extract with a box {grid_fps:.0f} fps (+{100 * over_grid:.1f} % over decoding), "
           f"with --box auto {frames / auto_total:.0f} fps")
 
-    fps200, e200, _ = rows[200]
-    _, s200, _ = syn_rows[200]
     med = lambda e: "/".join(f"{100 * e[k][0]:.2f}" for k in ("area", "width", "height"))  # noqa: E731
+    sweep_text = "sweep skipped"
+    if rows is not None:
+        fps200, e200, _ = rows[200]
+        sweep_text = (f"analysis of an 800 px mouth at 200 px: {fps200:.0f} fps on 1 thread (naive full-res "
+                      f"{naive_fps:.0f} fps); median per-frame error vs full res area/width/height "
+                      f"{med(e200)}% (TaL) {med(syn_rows[200][1])}% (synthetic)")
     print(
-        f"\nSUMMARY analysis of an 800 px mouth at 200 px: {fps200:.0f} fps on 1 thread (naive "
-        f"full-res {naive_fps:.0f} fps); median per-frame error vs full res area/width/height "
-        f"{med(e200)}% (TaL) {med(s200)}% (synthetic) | 1080p end to end +{100 * over_1080:.1f}% "
-        f"over decoding | GRID end to end {grid_fps:.0f} fps (+{100 * over_grid:.1f}%)"
+        f"\nSUMMARY {sweep_text} | 1080p end to end +{100 * over_1080:.1f}% over decoding | GRID end "
+        f"to end {grid_fps:.0f} fps (+{100 * over_grid:.1f}%) | load {load[0]:.2f}"
     )
     return 0
 
