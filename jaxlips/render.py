@@ -13,7 +13,7 @@ Soft metrics (JAX, differentiable), two paths that agree:
   boundaries seen from the front are the front edges of the upper and lower lip's inner faces
   (``LipMesh.upper_contour`` / ``lower_contour``). Per contour segment c (between entries c, c+1):
   gap h_c = mean of y_upper − y_lower at its ends, length Δx_c, and the saliva strand across it,
-  intact_c = 1 − mean damage of its saliva elements (0 where there is no saliva). Each segment is
+  intact_c = 1 − damage of its front-most saliva element, the one a camera sees (0 where there is no saliva). Each segment is
   sampled at ``subdivide`` points along the straight lines between its contour nodes, and at each
   sample ``open = σ((h − h_vis)/τ) · (1 − intact)`` (h_vis: the smallest gap a camera and the
   analysis' median blur still resolve), area = Σ Δx · h · open, width = Σ Δx · open (a smooth
@@ -234,9 +234,8 @@ class MouthOutline(eqx.Module):
 
     Attributes (C contour entries, S saliva elements):
         upper, lower: (C,) node ids of the inner lip front edges, left → right.
-        strand_of_saliva: (S,) contour segment (0..C−2) of each saliva element.
-        strand_weight: (C−1, S) 1/n for the n saliva elements of each segment (rows of zeros where a
-            segment has no saliva), so intact = 1 − strand_weight @ damage.
+        strand_weight: (C−1, S) selects the front-most saliva element of each segment (the one the
+            camera sees; rows of zeros where a segment has no saliva): intact = 1 − strand_weight @ damage.
         has_strand: (C−1,) whether a segment carries saliva.
         rest_gap: the gap between the contours at rest (m). mouth_width: natural width W (m).
     """
@@ -251,10 +250,15 @@ class MouthOutline(eqx.Module):
     @staticmethod
     def of(mesh: LipMesh) -> "MouthOutline":
         n_seg = len(mesh.upper_contour) - 1
-        weight = np.zeros((n_seg, len(mesh.saliva_elements)))
-        weight[mesh.saliva_column, np.arange(len(mesh.saliva_elements))] = 1.0
+        n_sal = len(mesh.saliva_elements)
+        weight = np.zeros((n_seg, n_sal))
+        # the camera sees the front-most saliva element of each column (the others' front faces are
+        # interior faces, not drawn): that one decides whether the strand is intact
+        depth = mesh.nodes[mesh.elements[mesh.saliva_elements]][:, :, 2].mean(axis=1)
+        for c in np.unique(mesh.saliva_column):
+            members = np.flatnonzero(mesh.saliva_column == c)
+            weight[c, members[np.argmax(depth[members])]] = 1.0
         counts = weight.sum(axis=1, keepdims=True)
-        weight = np.divide(weight, counts, out=np.zeros_like(weight), where=counts > 0)
         return MouthOutline(
             upper=jnp.asarray(mesh.upper_contour),
             lower=jnp.asarray(mesh.lower_contour),

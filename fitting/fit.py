@@ -1,0 +1,141 @@
+"""Levenberg–Marquardt fit of the saliva parameters (optimistix), with forward-mode Jacobians."""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from collections.abc import Callable
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+
+from ._errors import FitError
+from .objective import (
+    PARAMETERS,
+    FitProblem,
+    current_values,
+    from_theta,
+    jacobian,
+    residual_function,
+    residuals,
+    simulated_curves,
+    to_theta,
+)
+from .result import FitResult
+
+__all__ = ["fit", "covariance"]
+
+
+def covariance(jac: np.ndarray, res: np.ndarray) -> np.ndarray:
+    """Gauss–Newton covariance s² (JᵀJ)⁺ of the parameters, s² = Σr²/(M − P)."""
+    m, p = jac.shape
+    dof = max(m - p, 1)
+    s2 = float(np.sum(res**2)) / dof
+    return s2 * np.linalg.pinv(jac.T @ jac)
+
+
+def _interp_curves(problem: FitProblem, theta) -> np.ndarray:
+    times, curves = simulated_curves(problem, theta)
+    return np.stack([np.interp(np.asarray(problem.t), np.asarray(times), np.asarray(c)) for c in curves])
+
+
+def fit(
+    problem: FitProblem,
+    start: dict[str, float] | None = None,
+    *,
+    max_steps: int = 30,
+    rtol: float = 1e-6,
+    atol: float = 1e-6,
+    progress: bool | Callable[[dict], None] = True,
+) -> FitResult:
+    """Fit ``problem.names`` by Levenberg–Marquardt; ``start`` defaults to the scene's values.
+
+    Progress: one line per iteration on stderr (loss, step size, parameters), or a callable given
+    each iteration's dict. A fit that does not converge within ``max_steps`` is returned with
+    ``converged=False`` and optimistix's message (``throw=False``); one that produces NaN raises
+    :class:`FitError`.
+    """
+    start = dict(current_values(problem) if start is None else start)
+    theta0 = to_theta(problem, start)
+    counts = {"res": 0, "jac": 0}
+    history: list[dict] = []
+
+    def on_res():
+        counts["res"] += 1
+
+    def on_jac():
+        counts["jac"] += 1
+
+    def report(step, loss, step_size, theta):
+        vals = {n: float(np.exp(theta[i]) if PARAMETERS[n].log else theta[i]) for i, n in enumerate(problem.names)}
+        entry = {"iteration": int(step), "loss": float(loss), "step_size": float(step_size), **vals}
+        history.append(entry)
+        if callable(progress):
+            progress(entry)
+        elif progress:
+            pars = ", ".join(f"{n}={v:.5g}" for n, v in vals.items())
+            print(f"  iter {int(step):3d}  loss {float(loss):.6e}  step size {float(step_size):.3g}  {pars}",
+                  file=sys.stderr, flush=True)
+
+    def verbose(**kw):
+        jax.debug.callback(report, kw["num_steps"][1], kw["loss_this_step"][1], kw["step_size"][1], kw["y"][1])
+
+    fn = residual_function(on_residual=on_res, on_jacobian=on_jac)
+    solver = optx.LevenbergMarquardt(rtol=rtol, atol=atol, verbose=verbose)
+    t0 = time.perf_counter()
+    start_res = np.asarray(jax.jit(residuals)(theta0, problem))
+    if not np.all(np.isfinite(start_res)):
+        raise FitError("the simulation at the start values produced NaN/inf; choose other start values")
+    sol = optx.least_squares(
+        fn, solver, theta0, args=problem, options=dict(jac="fwd"), max_steps=max_steps, throw=False
+    )
+    theta = sol.value
+    if not np.all(np.isfinite(np.asarray(theta))):
+        raise FitError(f"the fit diverged (parameters became non-finite: {np.asarray(theta).tolist()})")
+    jac = np.asarray(jax.jit(jacobian)(problem, theta))
+    res = np.asarray(jax.jit(residuals)(theta, problem))
+    wall = time.perf_counter() - t0
+    if not (np.all(np.isfinite(res)) and np.all(np.isfinite(jac))):
+        raise FitError("the fit diverged: the residuals or their Jacobian are NaN/inf at the end")
+    cov = covariance(jac, res)
+    se_theta = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov / np.outer(se_theta, se_theta)
+    values = {n: float(v) for n, v in from_theta(problem, theta).items()}
+    stderr = {
+        n: float(values[n] * se_theta[i] if PARAMETERS[n].log else se_theta[i]) for i, n in enumerate(problem.names)
+    }
+    converged = bool(sol.result == optx.RESULTS.successful)
+    return FitResult(
+        names=problem.names,
+        values=values,
+        start=start,
+        stderr=stderr,
+        correlation=corr,
+        converged=converged,
+        message=_message(sol),
+        iterations=int(sol.stats.get("num_steps", len(history))),
+        n_residual_evals=counts["res"] + 2,  # + the start and end evaluations above
+        n_jacobian_evals=counts["jac"] + 1,
+        wall_time=wall,
+        loss=0.5 * float(np.sum(res**2)),
+        start_loss=0.5 * float(np.sum(start_res**2)),
+        t=np.asarray(problem.t),
+        target=np.asarray(problem.target),
+        fitted=_interp_curves(problem, theta),
+        start_curves=_interp_curves(problem, theta0),
+        residuals=res,
+        history=history,
+    )
+
+
+def _message(sol) -> str:
+    if sol.result == optx.RESULTS.successful:
+        return "successful"
+    if sol.result == optx.RESULTS.max_steps_reached:
+        return "maximum number of steps reached"
+    return "failed: " + str(sol.result).strip().splitlines()[-1][:200]

@@ -1,0 +1,237 @@
+"""The fit's objective: simulated soft metric curves minus a video's curves, on the video's times.
+
+Parameters are fitted in an unconstrained space: positive ones (glue strength, evaporation rate,
+muscle gain) as their logarithm, the onset time as itself. Nuisance parameters, and why:
+
+* ``onset`` (s) — when the muscles start pulling, relative to the first video frame. A video does not
+  start at the instant the mouth starts to open, and without a time shift no parameter of the
+  saliva can match the curves' timing.
+* ``muscle_gain`` — the muscles' strength (m/s², force per unit nodal mass). A real mouth opens wider
+  or narrower, faster or slower than our default; the final height is set by the pull, not by the
+  glue, so it must be free for the glue to be judged on the *shape* of the opening (zipper vs all at
+  once).
+
+Residual vector: for each metric m in (area, width, height), (sim_m(t_k) − video_m(t_k)) · w_m / s_m
+stacked over the T video frames, where s_m is the largest value of the video's curve and w_m a user
+weight (default 1). The simulation keeps one state per video-rate frame of the scene (``scene.fps``);
+its curves, with the closed mouth at t = 0 prepended, are interpolated linearly to the video's times.
+
+Derivatives: :func:`residual_function` wraps the residuals in a ``jax.custom_jvp`` whose rule builds
+the whole Jacobian by one ``vmap`` of forward-mode ``jvp`` over the parameter basis, so that
+``jax.linearize`` (optimistix's ``jac="fwd"``) stores only the small (3T × P) Jacobian rather than
+every linearisation point of the time loop: memory stays flat in the number of steps.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array
+
+from jaxlips.render import MouthOutline, profile_metrics
+from jaxlips.scene import Scene, simulate
+
+from ._errors import FitError
+from .target import FITTED_METRICS, Target
+
+__all__ = [
+    "PARAMETERS",
+    "FitProblem",
+    "make_problem",
+    "simulated_curves",
+    "residuals",
+    "residual_function",
+    "to_theta",
+    "from_theta",
+]
+
+
+@dataclass(frozen=True)
+class ParameterSpec:
+    """A fittable parameter: ``log`` if fitted as log(value) (value > 0); ``unit`` for reports."""
+
+    name: str
+    log: bool
+    unit: str
+    description: str
+
+
+PARAMETERS: dict[str, ParameterSpec] = {
+    "glue_strength": ParameterSpec("glue_strength", True, "", "glue strength g of the (base) saliva layer"),
+    "evaporation_rate": ParameterSpec("evaporation_rate", True, "1/s", "moisture loss φ in M(t) = M0 − φ t"),
+    "onset": ParameterSpec("onset", False, "s", "time the muscles start to pull, after the first frame"),
+    "muscle_gain": ParameterSpec("muscle_gain", True, "m/s^2", "muscle force per unit nodal mass"),
+    "lambda_max": ParameterSpec("lambda_max", True, "", "largest breaking stretch λ_max"),
+}
+
+
+class FitProblem(eqx.Module):
+    """Everything a residual evaluation needs.
+
+    Attributes:
+        scene: the scene at the base parameter values (its glue field gives the pattern).
+        outline: the mouth outline of the scene's mesh (for the soft metrics).
+        t: (T,) target times (s). target: (3, T) target curves. scale: (3,) weights / metric scales.
+        names: the fitted parameters, in order. glue_ref: the glue strength the scene's field has
+            at ``glue_scale = 1`` (the fitted glue strength rescales the whole field).
+        n_frames: frames simulated (covering the last target time).
+        tau, visible_gap: soft-metric settings (see :func:`jaxlips.render.profile_metrics`).
+    """
+
+    scene: Scene
+    outline: MouthOutline
+    t: Array
+    target: Array
+    scale: Array
+    names: tuple[str, ...] = eqx.field(static=True)
+    glue_ref: float = eqx.field(static=True)
+    n_frames: int = eqx.field(static=True)
+    tau: float = eqx.field(static=True, default=1e-4)
+    visible_gap: float = eqx.field(static=True, default=4e-4)
+
+    @property
+    def num_residuals(self) -> int:
+        return int(self.target.size)
+
+
+def make_problem(
+    scene: Scene,
+    mesh,
+    target: Target,
+    names: Sequence[str] = ("glue_strength", "evaporation_rate", "onset", "muscle_gain"),
+    *,
+    glue_ref: float = 0.08,
+    weights: Sequence[float] = (1.0, 1.0, 1.0),
+    tau: float = 1e-4,
+    visible_gap: float = 4e-4,
+) -> FitProblem:
+    """Set up a fit of ``names`` so that ``scene`` (built on ``mesh``) matches ``target``."""
+    names = tuple(names)
+    unknown = [n for n in names if n not in PARAMETERS]
+    if unknown:
+        raise FitError(f"unknown parameter(s) {unknown}: choose from {', '.join(PARAMETERS)}")
+    if len(set(names)) != len(names) or not names:
+        raise FitError(f"parameters must be distinct and at least one: {names}")
+    w = np.asarray(weights, dtype=np.float64)
+    if w.shape != (3,) or np.any(w < 0) or not np.any(w > 0):
+        raise FitError(f"weights must be 3 non-negative numbers (area, width, height), got {weights}")
+    n_frames = max(2, math.ceil(target.duration * scene.fps - 1e-9))
+    dtype = scene.dtype
+    return FitProblem(
+        scene=scene,
+        outline=MouthOutline.of(mesh),
+        t=jnp.asarray(target.t, dtype),
+        target=jnp.asarray(target.values, dtype),
+        scale=jnp.asarray(w / target.scales(), dtype),
+        names=names,
+        glue_ref=float(glue_ref),
+        n_frames=int(n_frames),
+        tau=float(tau),
+        visible_gap=float(visible_gap),
+    )
+
+
+def to_theta(problem: FitProblem, values: dict[str, float]) -> Array:
+    """Natural parameter values → the unconstrained vector θ (log for positive parameters)."""
+    out = []
+    for n in problem.names:
+        if n not in values:
+            raise FitError(f"no start value for {n}")
+        v = float(values[n])
+        if PARAMETERS[n].log:
+            if not v > 0:
+                raise FitError(f"{n} must be positive to be fitted in log space, got {v}")
+            v = math.log(v)
+        out.append(v)
+    return jnp.asarray(out, problem.scene.dtype)
+
+
+def from_theta(problem: FitProblem, theta: Array) -> dict[str, Array]:
+    """θ → natural parameter values (traceable)."""
+    return {n: (jnp.exp(theta[i]) if PARAMETERS[n].log else theta[i]) for i, n in enumerate(problem.names)}
+
+
+def current_values(problem: FitProblem) -> dict[str, float]:
+    """The parameter values the problem's scene has now."""
+    s = problem.scene
+    now = {
+        "glue_strength": float(s.glue_scale) * problem.glue_ref,
+        "evaporation_rate": float(s.moisture.evaporation_rate),
+        "onset": float(s.muscles.onset),
+        "muscle_gain": float(s.muscles.gain),
+        "lambda_max": float(s.lambda_max),
+    }
+    return {n: now[n] for n in problem.names}
+
+
+def scene_at(problem: FitProblem, theta: Array) -> Scene:
+    """The scene with the parameters θ."""
+    kw = {}
+    for n, v in from_theta(problem, theta).items():
+        kw["glue_scale" if n == "glue_strength" else n] = v / problem.glue_ref if n == "glue_strength" else v
+    return problem.scene.with_params(**kw)
+
+
+def simulated_curves(problem: FitProblem, theta: Array) -> tuple[Array, Array]:
+    """Simulate at θ: times (F+1,) from 0 and the soft metric curves (3, F+1) (area, width, height)."""
+    scene = scene_at(problem, theta)
+    traj = simulate(scene, n_frames=problem.n_frames, check_finite=False)
+    positions = traj.nodes[None] + traj.u
+
+    def metrics(p, d):
+        m = profile_metrics(problem.outline, p, d, tau=problem.tau, visible_gap=problem.visible_gap)
+        return jnp.stack([m[k] for k in FITTED_METRICS])
+
+    curves = jax.vmap(metrics)(positions, traj.damage).T  # (3, F)
+    curves = jnp.concatenate([jnp.zeros((3, 1), curves.dtype), curves], axis=1)
+    times = jnp.concatenate([jnp.zeros(1, traj.time.dtype), traj.time])
+    return times, curves
+
+
+def residuals(theta: Array, problem: FitProblem) -> Array:
+    """The (3T,) weighted residual vector at θ (see the module docstring)."""
+    times, curves = simulated_curves(problem, theta)
+    sim = jax.vmap(lambda c: jnp.interp(problem.t, times, c))(curves)  # (3, T)
+    return ((sim - problem.target) * problem.scale[:, None]).reshape(-1)
+
+
+def residual_function(
+    *, on_residual: Callable[[], None] | None = None, on_jacobian: Callable[[], None] | None = None
+) -> Callable[[Array, FitProblem], Array]:
+    """``fn(theta, problem) -> residuals`` for optimistix, with the streaming forward-mode Jacobian.
+
+    ``on_residual`` / ``on_jacobian`` are called (on the host) each time a residual vector or a
+    Jacobian is evaluated, to count simulations. Only θ is differentiated.
+    """
+
+    @jax.custom_jvp
+    def fn(theta, problem):
+        if on_residual is not None:
+            jax.debug.callback(on_residual)
+        return residuals(theta, problem)
+
+    @fn.defjvp
+    def fn_jvp(primals, tangents):
+        theta, problem = primals
+        dtheta = tangents[0]
+        if on_jacobian is not None:
+            jax.debug.callback(on_jacobian)
+        basis = jnp.eye(theta.shape[0], dtype=theta.dtype)
+        y, jac_t = jax.vmap(
+            lambda v: jax.jvp(lambda th: residuals(th, problem), (theta,), (v,)), out_axes=(None, 0)
+        )(basis)
+        return y, jac_t.T @ dtheta
+
+    return fn
+
+
+def jacobian(problem: FitProblem, theta: Array) -> Array:
+    """(3T, P) Jacobian of the residuals w.r.t. θ, by forward mode."""
+    basis = jnp.eye(theta.shape[0], dtype=theta.dtype)
+    return jax.vmap(lambda v: jax.jvp(lambda th: residuals(th, problem), (theta,), (v,))[1])(basis).T

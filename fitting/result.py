@@ -1,0 +1,134 @@
+"""The outcome of a fit: values, uncertainties, convergence, cost and the curves, saveable."""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .target import FITTED_METRICS
+
+__all__ = ["FitResult"]
+
+
+@dataclass
+class FitResult:
+    """Result of :func:`fitting.fit`.
+
+    Attributes:
+        names: fitted parameters. values, start: natural values at the end and at the start.
+        stderr: standard errors from the Gauss–Newton covariance s² (JᵀJ)⁻¹ (s² = SSR/(M − P)),
+            mapped to natural units (delta method: se(x) = x · se(log x) for log-fitted ones).
+        correlation: (P, P) correlation matrix of the fitted parameters.
+        converged: whether Levenberg–Marquardt met its tolerances. message: optimistix's result.
+        iterations: LM steps taken. n_residual_evals / n_jacobian_evals: simulations run (a Jacobian is
+            one batched forward-mode run with P tangents).
+        wall_time: seconds. loss, start_loss: ½ Σ r² at the end and at the start.
+        t: (T,) target times. target, fitted, start_curves: (3, T) area, width, height curves.
+        residuals: (3T,) weighted residuals at the end. history: one dict per LM iteration.
+    """
+
+    names: tuple[str, ...]
+    values: dict[str, float]
+    start: dict[str, float]
+    stderr: dict[str, float]
+    correlation: np.ndarray
+    converged: bool
+    message: str
+    iterations: int
+    n_residual_evals: int
+    n_jacobian_evals: int
+    wall_time: float
+    loss: float
+    start_loss: float
+    t: np.ndarray
+    target: np.ndarray
+    fitted: np.ndarray
+    start_curves: np.ndarray
+    residuals: np.ndarray
+    history: list[dict] = field(default_factory=list)
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def n_simulations(self) -> int:
+        return self.n_residual_evals + self.n_jacobian_evals
+
+    def l2(self, which: str = "fitted") -> dict[str, float]:
+        """L2 distance (√Σ over frames of squared differences) between the target and the fitted (or
+        start) curve, per metric."""
+        curves = self.fitted if which == "fitted" else self.start_curves
+        return {m: float(np.sqrt(np.sum((curves[i] - self.target[i]) ** 2))) for i, m in enumerate(FITTED_METRICS)}
+
+    def to_dict(self) -> dict:
+        out = {}
+        for n in self.names:
+            out[n] = self.values[n]
+            out[f"{n}_stderr"] = self.stderr[n]
+        out.update(
+            parameters=list(self.names),
+            start=self.start,
+            correlation=np.asarray(self.correlation).tolist(),
+            converged=self.converged,
+            message=self.message,
+            iterations=self.iterations,
+            simulations=self.n_simulations,
+            residual_evaluations=self.n_residual_evals,
+            jacobian_evaluations=self.n_jacobian_evals,
+            wall_time_s=self.wall_time,
+            loss=self.loss,
+            start_loss=self.start_loss,
+            l2_fitted=self.l2("fitted"),
+            l2_start=self.l2("start"),
+            history=self.history,
+        )
+        out.update(self.extra)
+        return out
+
+    def summary(self) -> str:
+        lines = [
+            f"{'converged' if self.converged else 'NOT converged'} ({self.message}) after {self.iterations} "
+            f"iterations, {self.n_simulations} simulations, {self.wall_time:.1f} s; loss {self.start_loss:.4g} -> {self.loss:.4g}"
+        ]
+        for n in self.names:
+            lines.append(f"  {n:17s} = {self.values[n]:.6g} ± {self.stderr[n]:.2g}   (start {self.start[n]:.6g})")
+        return "\n".join(lines)
+
+    def write_json(self, path: str | os.PathLike) -> None:
+        from analysis.outfile import atomic_output
+
+        path = Path(path)
+        with atomic_output(path, "w") as fh:
+            json.dump(_jsonable(self.to_dict()), fh, indent=1)
+
+    def write_csv(self, path: str | os.PathLike, nonsticky: np.ndarray | None = None) -> None:
+        """Columns t, target_<m>, fitted_<m>, start_<m> (and nonsticky_<m>) for m in area, width, height."""
+        from analysis.outfile import atomic_output
+
+        cols = {"t": self.t}
+        for i, m in enumerate(FITTED_METRICS):
+            cols[f"target_{m}"] = self.target[i]
+            cols[f"fitted_{m}"] = self.fitted[i]
+            cols[f"start_{m}"] = self.start_curves[i]
+            if nonsticky is not None:
+                cols[f"nonsticky_{m}"] = nonsticky[i]
+        with atomic_output(Path(path), "w") as fh:
+            fh.write(",".join(cols) + "\n")
+            for row in zip(*cols.values()):
+                fh.write(",".join(f"{float(v):.9g}" for v in row) + "\n")
+
+
+def _jsonable(obj):
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, (np.floating, np.integer)):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return None
+    return obj

@@ -1,0 +1,94 @@
+"""A synthetic target with known parameters: simulate → hard-render a video → OpenCV extraction.
+
+This is the built-in default of ``jaxlips fit`` (and the README's main command): it exercises the
+whole chain the real use goes through (pixels, the paper's threshold/contour pipeline, normalisation
+by the mouth box), so recovering the parameters from it tests the fitter honestly.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+
+from jaxlips.mesh import LipMesh, mouth_mesh
+from jaxlips.render import Camera, natural_box, render_frames, write_video
+from jaxlips.scenarios import scenario_scene
+from jaxlips.scene import simulate
+
+from .target import Target
+
+__all__ = ["SyntheticVideo", "synthetic_video", "TRUE_PARAMETERS"]
+
+#: Parameters of the built-in synthetic mouth (the ``single`` preset with evaporation).
+TRUE_PARAMETERS = {"glue_strength": 0.08, "evaporation_rate": 40.0}
+
+
+@dataclass
+class SyntheticVideo:
+    """A rendered synthetic mouth: its frames' curves as extracted from pixels, and how it was made."""
+
+    target: Target
+    curves: object  # analysis.Curves
+    truth: dict[str, float]
+    mesh: LipMesh
+    camera: Camera
+    box: tuple[int, int, int, int]
+    fps: float
+    video: Path | None
+
+
+def synthetic_video(
+    *,
+    scenario: str = "single",
+    resolution="coarse",
+    truth: dict[str, float] | None = None,
+    duration: float = 0.5,
+    fps: float = 30.0,
+    mouth_px: int = 240,
+    video: str | os.PathLike | None = None,
+    dtype=jnp.float32,
+    dt_max: float = 1e-5,
+) -> SyntheticVideo:
+    """Simulate ``scenario`` with ``truth`` (glue_strength, evaporation_rate, optionally onset and
+    muscle_gain), render it (mouth ``mouth_px`` wide) and extract its curves with :mod:`analysis`
+    (box: the rendered mouth's natural box). ``video``: also write the frames as an MP4 there."""
+    from analysis import extract
+
+    truth = dict(TRUE_PARAMETERS if truth is None else truth)
+    mesh = mouth_mesh(resolution) if isinstance(resolution, (str, tuple)) else resolution
+    overrides = {k: truth[k] for k in ("glue_strength", "evaporation_rate") if k in truth}
+    extra = {}
+    if "onset" in truth:
+        extra["onset"] = truth["onset"]
+    if "muscle_gain" in truth:
+        extra["muscle_gain"] = truth["muscle_gain"]
+    scene, _ = scenario_scene(scenario, mesh, fps=fps, dtype=dtype, dt_max=dt_max, **overrides, **extra)
+    traj = simulate(scene, duration)
+    positions = np.asarray(traj.nodes)[None] + np.asarray(traj.u)
+    damage = np.asarray(traj.damage)
+    # the first video frame is the mouth at rest (t = 0), then one frame per simulated frame
+    positions = np.concatenate([np.asarray(traj.nodes)[None], positions])
+    damage = np.concatenate([np.asarray(scene.initial_damage)[None], damage])
+    camera = Camera.around_mouth(mesh, mouth_px)
+    box = natural_box(mesh, camera)
+    frames = list(render_frames(mesh, positions, damage, camera))
+    path = None
+    if video is not None:
+        path = Path(video)
+        write_video(path, frames, fps)
+    times = np.arange(len(frames)) / fps
+    curves = extract(list(zip(times, frames)), box=box, fps=fps, check_mouth=False)
+    return SyntheticVideo(
+        target=Target.from_curves(curves, source=f"synthetic {scenario} mouth"),
+        curves=curves,
+        truth=truth,
+        mesh=mesh,
+        camera=camera,
+        box=box,
+        fps=fps,
+        video=path,
+    )

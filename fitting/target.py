@@ -1,0 +1,57 @@
+"""The curves a fit matches: a video's mouth-opening metrics over time (from :mod:`analysis`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._errors import FitError
+
+__all__ = ["Target", "FITTED_METRICS"]
+
+#: The metric curves the residuals compare (the count enters through them).
+FITTED_METRICS = ("area", "width", "height")
+
+
+@dataclass(frozen=True)
+class Target:
+    """Target curves on the video's own time stamps.
+
+    Attributes:
+        t: (T,) frame times (s), strictly increasing, starting where the video starts.
+        values: (3, T) largest-opening area (/W²), width (/W) and height (/W) per frame.
+        count: (T,) number of openings (reported, not fitted).
+        source: where the curves came from (a path or a description).
+    """
+
+    t: np.ndarray
+    values: np.ndarray
+    count: np.ndarray
+    source: str = ""
+
+    @staticmethod
+    def from_curves(curves, source: str = "") -> "Target":
+        """From an :class:`analysis.Curves` (the result of ``analysis.extract`` or ``read_csv``)."""
+        t = np.asarray(curves.t, dtype=np.float64)
+        values = np.stack([np.asarray(getattr(curves, m), dtype=np.float64) for m in FITTED_METRICS])
+        count = np.asarray(curves.count)
+        if t.ndim != 1 or len(t) < 3:
+            raise FitError(f"{source or 'curves'}: need at least 3 frames to fit, found {len(np.atleast_1d(t))}")
+        if not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+            raise FitError(f"{source or 'curves'}: frame times must be finite and strictly increasing")
+        values = np.where(np.isfinite(values), values, 0.0)
+        if not np.any(count > 0) or values[0].max() <= 0:
+            raise FitError(
+                f"{source or 'the video'}: no mouth opening was detected in any frame, so there is nothing to fit "
+                "(check the box with 'jaxlips extract --overlay', or the threshold)"
+            )
+        return Target(t=t - t[0], values=values, count=count, source=source)
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1])
+
+    def scales(self) -> np.ndarray:
+        """(3,) a natural scale per metric (its largest value), used to weight the residuals."""
+        return np.maximum(self.values.max(axis=1), 1e-6)
