@@ -43,7 +43,7 @@ from ._errors import AnalysisError
 from .presence import box_colour
 from .roi import Box, box_from_corners
 from .threshold import dark_level
-from .video import Frame, is_path, iter_frames, probe
+from .video import Frame, is_path, iter_frames
 
 __all__ = ["AutoBox", "MouthLine", "find_mouth_line", "find_face", "find_mouth_box", "auto_box"]
 
@@ -264,26 +264,23 @@ def _choose(
     return box_from_corners(l, r, y, W, H), tuple(int(found[i][0]) for i in rest)
 
 
-def find_mouth_box(frames: Iterable[Frame], *, faces_only: bool = False) -> AutoBox | None:
-    """The auto box from a (bounded) set of frames, or None if no mouth is found in them.
+def _prepared(frames: Iterable[Frame]) -> list[tuple[int, np.ndarray, np.ndarray]]:
+    return [(f.index, f.image, cv2.cvtColor(f.image, cv2.COLOR_BGR2GRAY)) for f in frames]
 
-    Tries the face route on every frame; it is taken if at least 2 frames and a third of them
-    show a face with a mouth line. Otherwise tries the close-up route (unless ``faces_only``).
-    """
-    frames = list(frames)
+
+def _colour(box: Box, frames, used: tuple[int, ...]) -> tuple[float, float, float]:
+    images = {i: img for i, img, _ in frames}
+    c = np.median(np.array([box_colour(box.crop(images[i])) for i in used]), axis=0)
+    return (float(c[0]), float(c[1]), float(c[2]))
+
+
+def _face_route(frames) -> AutoBox | None:
+    """Face, then mouth line, on each frame; taken if >= 2 frames and a third of them agree."""
     if not frames:
         return None
-    images = {f.index: f.image for f in frames}
-
-    def colour(box: Box, used: tuple[int, ...]) -> tuple[float, float, float]:
-        c = np.median(np.array([box_colour(box.crop(images[i])) for i in used]), axis=0)
-        return (float(c[0]), float(c[1]), float(c[2]))
-
-    greys = [(f.index, cv2.cvtColor(f.image, cv2.COLOR_BGR2GRAY)) for f in frames]
-    shape = greys[0][1].shape
     with_face = []
     face_boxes = []
-    for i, g in greys:
+    for i, _, g in frames:
         face = find_face(g)
         if face is None:
             continue
@@ -291,14 +288,19 @@ def find_mouth_box(frames: Iterable[Frame], *, faces_only: bool = False) -> Auto
         if line is not None:
             with_face.append((i, g, line))
             face_boxes.append(face)
-    if len(with_face) >= max(2, len(greys) // 3):
-        box, used = _choose(with_face, shape)
-        face = tuple(int(v) for v in np.median(np.array(face_boxes), axis=0))
-        return AutoBox(box, "face", used, len(greys), face, colour(box, used))
-    if faces_only:
+    if len(with_face) < max(2, len(frames) // 3):
         return None
-    lips = [(i, g, ln) for i, g in greys if (ln := _lips_line(g)) is not None]
-    if len(lips) < max(1, len(greys) // 3):
+    box, used = _choose(with_face, frames[0][2].shape)
+    face = tuple(int(v) for v in np.median(np.array(face_boxes), axis=0))
+    return AutoBox(box, "face", used, len(frames), face, _colour(box, frames, used))
+
+
+def _lips_route(frames) -> AutoBox | None:
+    """Mouth line of a close-up on each frame; taken if a third of the frames show one."""
+    if not frames:
+        return None
+    lips = [(i, g, ln) for i, _, g in frames if (ln := _lips_line(g)) is not None]
+    if len(lips) < max(1, len(frames) // 3):
         return None
     # a close-up mouth stays put: drop frames whose line is far from the median one
     med = np.median(np.array([[ln.x_left, ln.x_right, ln.y] for _, _, ln in lips]), axis=0)
@@ -307,8 +309,16 @@ def find_mouth_box(frames: Iterable[Frame], *, faces_only: bool = False) -> Auto
             if abs(ln.x_left - med[0]) < tol and abs(ln.x_right - med[1]) < tol and abs(ln.y - med[2]) < tol]
     if not lips:
         return None
-    box, used = _choose(lips, shape)
-    return AutoBox(box, "lips", used, len(greys), None, colour(box, used))
+    box, used = _choose(lips, frames[0][2].shape)
+    return AutoBox(box, "lips", used, len(frames), None, _colour(box, frames, used))
+
+
+def find_mouth_box(frames: Iterable[Frame]) -> AutoBox | None:
+    """The auto box from a (bounded) set of frames, or None if no mouth is found in them:
+    the face route if at least 2 frames and a third of them show a face with a mouth line,
+    else the close-up route."""
+    prepared = _prepared(frames)
+    return _face_route(prepared) or _lips_route(prepared)
 
 
 def sample_frames(frames: Iterable[Frame], keep: int, until_t: float, until_n: int) -> list[Frame]:
@@ -342,19 +352,16 @@ def auto_box(
 
     For a one-shot iterator pass its first frames as a list instead (see ``pipeline.extract``).
     """
-    head = sample_frames(iter_frames(source, fps=fps, channel_order=channel_order), SAMPLES, SCAN_S, SCAN_FRAMES)
-    found = find_mouth_box(head, faces_only=True)
+    frames = sample_frames(iter_frames(source, fps=fps, channel_order=channel_order), SAMPLES, SCAN_S, SCAN_FRAMES)
+    head = _prepared(frames)
+    found = _face_route(head)
     if found is None and is_path(source):
-        later = iter_frames(source)
-        info = probe(source)
-        n = info.frame_count if info.frame_count > 0 else 10**9
-        rest = (f for f in later if f.t > SCAN_S or f.index >= SCAN_FRAMES)
-        sample = sample_frames(rest, 2 * SAMPLES, SCAN_MAX_S, min(n, 10**9))
-        found = find_mouth_box(sample, faces_only=True)
+        rest = (f for f in iter_frames(source) if f.t > SCAN_S or f.index >= SCAN_FRAMES)
+        found = _face_route(_prepared(sample_frames(rest, 2 * SAMPLES, SCAN_MAX_S, 10**9)))
     if found is None:
-        found = find_mouth_box(head)
+        found = _lips_route(head)
     if found is None:
-        last = head[-1].index if head else 0
+        last = frames[-1].index if frames else 0
         raise AnalysisError(
             f"--box auto found no mouth (no frontal face with a mouth line, and no mouth line of a "
             f"lip close-up in frames 0-{last}); give the box by hand: --box x,y,w,h"
