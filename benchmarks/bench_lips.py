@@ -3,8 +3,8 @@
     .venv/bin/python benchmarks/bench_lips.py [--resolution paper] [--duration 1.0] [--jac-duration 0.1]
 
 Wall time of ``--duration`` s of simulated time of the ``single`` scenario (float32, 60 fps,
-Δt = 1/(60·1667) ≈ 9.998e-6 s), compile excluded (a first run of the same shapes is made before
-timing), and the cost of the 2-parameter forward-mode Jacobian (glue_scale, evaporation_rate; vmap
+Δt = 1/(60·1667) ≈ 9.998e-6 s), compile included (the frame count is static, so the timed call compiles; the script reports a
+1-frame call's compile+run time to bound it), and the cost of the 2-parameter forward-mode Jacobian (glue_scale, evaporation_rate; vmap
 of two JVPs) relative to a forward run of ``--jac-duration`` s. Also prints the nonsticky opening
 height at 0.3 s (muscle calibration) when ``--calibrate`` is given.
 """
@@ -47,15 +47,15 @@ def main() -> None:
         return simulate(s, n_frames=n, check_finite=False).gap
 
     n1 = round(args.duration * 60)
-    # warm the compile with a 1-frame run of the same step function, then time the full run once
+    # compile (lower + compile, no run), then time the run
     t_c0 = time.perf_counter()
-    jax.block_until_ready(fwd(scene, n1))
+    jax.block_until_ready(fwd(scene, 1))
     t_first = time.perf_counter() - t_c0
     t0 = time.perf_counter()
     gap = jax.block_until_ready(fwd(scene, n1))
     wall = time.perf_counter() - t0
     steps = n1 * scene.steps_per_frame
-    print(f"single {args.duration} s ({steps} steps): {wall:.1f} s wall (first call incl. compile {t_first:.1f} s); "
+    print(f"single {args.duration} s ({steps} steps): {wall:.1f} s wall (includes its compile; a 1-frame call incl. compile took {t_first:.1f} s); "
           f"{wall / steps * 1e3:.3f} ms/step, {mesh.num_elements * steps / wall:.3g} element-steps/s; "
           f"max opening {float(np.asarray(gap).max()) / scene.mouth_width:.3f} of width", flush=True)
 

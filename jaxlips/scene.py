@@ -16,6 +16,16 @@ Fitted parameters are array leaves: ``glue_scale`` (multiplies the glue field), 
 Forward-mode derivatives (``jax.jvp`` of a closure that ``eqx.tree_at``'s them in) cost a constant
 multiple of a run with memory flat in the number of steps.
 
+Calibration (measured on this CPU, float32, 60 fps): muscle gain 80 m/s² (default set, see
+:mod:`jaxlips.muscles`) opens the ``nonsticky`` mouth to 0.265 of its width by 0.3 s on the coarse
+mesh (plateau from ~0.25 s; the paper-resolution figure is printed by ``benchmarks/bench_lips.py
+--calibrate``). λ_max = 1.3, so the paper's glue 0.08 breaks at λ_c ≈ 1.024 and the central 0.18 at
+≈ 1.054 (the saliva, K = 191 kPa, is ~25× stiffer than the tissue: an intact layer stretches only
+~10–15 % under the full muscle pull). τ = 0.002 (stretch units): the rest-state damage is
+σ(−12) ≈ 6e-6 for the uniform glue. On the coarse mesh ``single`` opens at the centre at ~frame 4 and
+reaches the corners by ~frame 11; ``double`` shows two openings at frame ~6 and one from frame ~7
+(the paper: merge at ~frame 45) — our bridge breaks far earlier than the paper's.
+
 Order within one step n (t = nΔt): internal force with the saliva scaled by (1 − d_{n−1});
 central-difference update; then the damage is updated from the stretch at u_n: d_n =
 max(d_{n−1}, σ((λ(u_n) − λ_c(t_n))/τ)). (The damage acts on the force one step later.)
