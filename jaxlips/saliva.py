@@ -10,8 +10,10 @@ joining the lips. Each element e breaks under tension across the layer:
 * damage d_e ∈ [0, 1], irreversible, scales the element's elastic **and** hourglass forces by
   (1 − d_e); the element and its mass stay (the topology is static under ``jit``).
 
-Damage is a smooth function of the stretch history, ``d ← max(d, σ((λ − λ_c)/τ))``, i.e. the sigmoid
-of the running maximum of λ − λ_c, with temperature τ (in stretch units). Its zero-temperature limit
+Damage is a smooth function of the stretch history, ``d ← max(d, D(λ))`` with D the sigmoid
+σ((λ − λ_c)/τ) of the stretch excess, shifted and rescaled to be exactly 0 at rest (see
+:func:`damage_update`); as D is monotone this is D of the running maximum of λ − λ_c. τ is a
+temperature in stretch units. Its zero-temperature limit
 (``hard=True`` or τ = 0) is the hard switch d ← max(d, [λ > λ_c]) ∈ {0, 1}. The smooth form keeps the
 gradients w.r.t. glue strength, λ_max and evaporation rate exact (a hard flag makes the output a
 staircase in the parameters: finite differences and autodiff then disagree).
@@ -42,7 +44,7 @@ SALIVA_BULK = 191000.0
 SALIVA_DENSITY = 1050.0
 
 #: Default damage temperature τ (stretch units). See :mod:`jaxlips.scene` for the calibration.
-DEFAULT_TAU = 0.002
+DEFAULT_TAU = 0.03
 
 
 def layer_stretch(f_def: Array, normal: Array) -> Array:
@@ -66,10 +68,17 @@ def break_threshold(glue: ArrayLike, stick: ArrayLike, lambda_max: ArrayLike) ->
 
 
 def damage_update(damage: Array, stretch: Array, threshold: Array, tau: ArrayLike, *, hard: bool = False) -> Array:
-    """Irreversible damage: ``max(d, σ((λ − λ_c)/τ))``, or ``max(d, [λ > λ_c])`` when ``hard``."""
+    """Irreversible damage ``max(d, D(λ))``, or ``max(d, [λ > λ_c])`` when ``hard``.
+
+    ``D(λ) = (σ((λ − λ_c)/τ) − σ₀)/(1 − σ₀)`` clipped to [0, 1], with ``σ₀ = σ((1 − λ_c)/τ)`` its value
+    at rest (λ = 1): the sigmoid of the stretch excess, shifted so an unstretched layer has exactly
+    no damage even when τ is not small against λ_c − 1. τ → 0 gives the hard switch.
+    """
     if hard:
         return jnp.maximum(damage, (stretch > threshold).astype(damage.dtype))
-    return jnp.maximum(damage, jax.nn.sigmoid((stretch - threshold) / tau))
+    s = jax.nn.sigmoid((stretch - threshold) / tau)
+    s0 = jax.nn.sigmoid((1.0 - threshold) / tau)
+    return jnp.maximum(damage, jnp.clip((s - s0) / (1.0 - s0), 0.0, 1.0))
 
 
 # ---- glue fields (per saliva element, in the order of ``LipMesh.saliva_elements``)

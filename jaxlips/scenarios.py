@@ -11,7 +11,8 @@ Presets (:data:`SCENARIOS`):
 ``DIR/SCENARIO.npz`` (``positions`` (F, N, 3), ``displacement``, ``damage`` (F, S), ``time`` (F,),
 ``gap`` (F, C), ``elements``, ``saliva_elements``, ``upper_contour``, ``lower_contour``) and
 ``DIR/SCENARIO.json`` (scenario, parameters, frames, the time/frame each saliva element broke, mouth
-corners and width), both atomically. ``--glue-strength`` (uniform glue; for ``double`` the base
+corners and width), both atomically. Presets break with the hard switch (``--smooth``: the
+differentiable damage at the default temperature τ). ``--glue-strength`` (uniform glue; for ``double`` the base
 value, the patch keeping its ratio 0.18/0.08 to it), ``--evaporation-rate``, ``--lambda-max`` and
 ``--initial-moisture`` override the preset.
 """
@@ -66,9 +67,14 @@ def scenario_scene(
     evaporation_rate: float | None = None,
     lambda_max: float | None = None,
     initial_moisture: float | None = None,
+    hard: bool = True,
     **scene_kw,
 ):
     """The :class:`~jaxlips.scene.Scene` of a preset, with optional overrides.
+
+    Presets are forward animations, so by default they use the hard (zero-temperature) breaking
+    switch, which gives the paper's sharp behaviour; ``hard=False`` gives the smooth damage at the
+    default temperature (for fitting and gradients).
 
     Returns (scene, scenario) where ``scenario`` has the overrides applied.
     """
@@ -105,6 +111,7 @@ def scenario_scene(
         critical_moisture=sc.critical_moisture,
         evaporation_rate=sc.evaporation_rate,
         broken=broken,
+        hard=hard,
         **scene_kw,
     )
     return scene, sc
@@ -141,7 +148,7 @@ def run_scenario(
     fps: float = 60.0,
     out: str | None = None,
     dtype="float32",
-    hard: bool = False,
+    hard: bool = True,
     progress: bool = False,
     **overrides,
 ) -> dict:
@@ -245,7 +252,10 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--lambda-max", type=float, default=None)
     p.add_argument("--initial-moisture", type=float, default=None)
     p.add_argument("--dtype", choices=("float32", "float64"), default="float32")
-    p.add_argument("--hard", action="store_true", help="hard-switch breaking (zero temperature)")
+    p.add_argument(
+        "--smooth", action="store_true",
+        help="smooth (differentiable) damage at the default temperature instead of the hard switch",
+    )
     p.set_defaults(func=run_simulate)
     return p
 
@@ -265,7 +275,7 @@ def run_simulate(args: argparse.Namespace) -> int:
             fps=args.fps,
             out=args.out,
             dtype=args.dtype,
-            hard=args.hard,
+            hard=not args.smooth,
             progress=True,
             glue_strength=args.glue_strength,
             evaporation_rate=args.evaporation_rate,

@@ -84,7 +84,7 @@ DAMPING = 80.0
 HG_KAPPA = 0.075
 DEFAULT_DT = 1e-5
 #: λ_max: λ_c = 1 + (λ_max − 1) g s. Calibrated so that the paper's glue values give its behaviour.
-DEFAULT_LAMBDA_MAX = 1.3
+DEFAULT_LAMBDA_MAX = 1.8
 #: A contour column is "open" where the opening (gap − rest gap) exceeds this (m).
 OPEN_THRESHOLD = 5e-4
 

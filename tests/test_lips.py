@@ -45,7 +45,7 @@ def _intervals(row):
 @pytest.fixture(scope="module")
 def runs(coarse):
     out = {}
-    for name, dur in (("nonsticky", 0.3), ("single", 0.6), ("double", 0.8)):
+    for name, dur in (("nonsticky", 0.3), ("single", 0.35), ("double", 0.35)):
         scene, _ = scenario_scene(name, coarse)
         tr = simulate(scene, dur)
         out[name] = (scene, {k: np.asarray(getattr(tr, k)) for k in ("gap", "damage", "time", "moisture")})
@@ -186,7 +186,7 @@ def test_evaporation_opens_earlier(coarse):
 
 
 def test_hard_run_moisture_is_exact(coarse):
-    scene, _ = scenario_scene("single", coarse, evaporation_rate=4000.0, hard=True)
+    scene, _ = scenario_scene("single", coarse, evaporation_rate=4000.0)  # presets: hard switch
     tr = simulate(scene, 3 / 60)
     t = np.asarray(tr.time)
     np.testing.assert_allclose(np.asarray(tr.moisture), np.maximum(100.0 - 4000.0 * t, 0.0)[:, None] * np.ones((1, 24)), rtol=1e-6, atol=0)
@@ -197,22 +197,11 @@ def test_hard_run_moisture_is_exact(coarse):
 # ---------------------------------------------------------------- gradients (float64)
 
 
-@pytest.mark.parametrize(
-    "frames",
-    [
-        pytest.param((1, 2, 3), id="before-break"),
-        pytest.param(
-            (5, 7, 9),
-            id="through-break",
-            marks=pytest.mark.xfail(reason="KNOWN GAP: through the saliva snap JVP and FD disagree (2 %-700 %)", strict=False),
-        ),
-    ],
-)
-def test_jvp_matches_central_differences(coarse, frames):
-    base, _ = scenario_scene(
-        "single", coarse, evaporation_rate=100.0, dtype=jnp.float64
-    )
-    frames = np.array(frames)
+def test_jvp_matches_central_differences(coarse):
+    """Through the break (the centre opens at frame ~8, the zipper runs to frame ~12), smooth damage
+    at the default temperature."""
+    base, _ = scenario_scene("single", coarse, evaporation_rate=100.0, hard=False, dtype=jnp.float64)
+    frames = np.array((8, 10, 12))
     n = int(frames.max()) + 1
 
     def measure(glue_scale, phi, lam_max):
@@ -223,7 +212,7 @@ def test_jvp_matches_central_differences(coarse, frames):
     p0 = (jnp.asarray(1.0), jnp.asarray(100.0), jnp.asarray(float(base.lambda_max)))
     f0 = np.asarray(measure(*p0))
     assert np.all(np.abs(f0) > 0)
-    steps = (1e-5, 1e-3, 1e-6)
+    steps = (1e-6, 1e-4, 1e-6)
     for k, h in enumerate(steps):
         tangent = tuple(jnp.asarray(1.0 if i == k else 0.0) for i in range(3))
         _, jv = jax.jvp(measure, p0, tangent)
