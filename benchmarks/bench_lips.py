@@ -5,7 +5,8 @@
 Wall time of ``--duration`` s of simulated time of the ``single`` scenario (float32, 60 fps,
 Δt = 1/(60·1667) ≈ 9.998e-6 s), compile included (the frame count is static, so the timed call compiles; the script reports a
 1-frame call's compile+run time to bound it), and the cost of the 2-parameter forward-mode Jacobian (glue_scale, evaporation_rate; vmap
-of two JVPs) relative to a forward run of ``--jac-duration`` s. Also prints the nonsticky opening
+of two JVPs, smooth damage at the default τ) relative to a smooth forward run of ``--jac-duration`` s.
+The timed 1 s run is the preset as the CLI runs it (hard switch). Also prints the nonsticky opening
 height at 0.3 s (muscle calibration) when ``--calibrate`` is given.
 """
 
@@ -63,6 +64,12 @@ def main() -> None:
 
     def measure(p):
         s = scene.with_params(glue_scale=p[0], evaporation_rate=p[1])
+        return fwd(s, nj)
+
+    smooth, _ = scenario_scene("single", mesh, hard=False, dtype=jnp.float32)
+
+    def measure(p):  # the Jacobian needs the smooth damage (the hard switch is a staircase)
+        s = smooth.with_params(glue_scale=p[0], evaporation_rate=p[1])
         return fwd(s, nj)
 
     p0 = jnp.array([1.0, 0.0], jnp.float32)

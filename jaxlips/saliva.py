@@ -43,7 +43,7 @@ SALIVA_MU = 7700.0
 SALIVA_BULK = 191000.0
 SALIVA_DENSITY = 1050.0
 
-#: Default damage temperature τ (stretch units). See :mod:`jaxlips.scene` for the calibration.
+#: Default damage temperature τ (stretch units), chosen for gradient accuracy. See :mod:`jaxlips.scene`.
 DEFAULT_TAU = 0.03
 
 

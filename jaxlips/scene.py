@@ -18,13 +18,18 @@ multiple of a run with memory flat in the number of steps.
 
 Calibration (measured on this CPU, float32, 60 fps): muscle gain 80 m/s² (default set, see
 :mod:`jaxlips.muscles`) opens the ``nonsticky`` mouth to 0.265 of its width by 0.3 s on the coarse
-mesh (plateau from ~0.25 s; the paper-resolution figure is printed by ``benchmarks/bench_lips.py
---calibrate``). λ_max = 1.3, so the paper's glue 0.08 breaks at λ_c ≈ 1.024 and the central 0.18 at
-≈ 1.054 (the saliva, K = 191 kPa, is ~25× stiffer than the tissue: an intact layer stretches only
-~10–15 % under the full muscle pull). τ = 0.002 (stretch units): the rest-state damage is
-σ(−12) ≈ 6e-6 for the uniform glue. On the coarse mesh ``single`` opens at the centre at ~frame 4 and
-reaches the corners by ~frame 11; ``double`` shows two openings at frame ~6 and one from frame ~7
-(the paper: merge at ~frame 45) — our bridge breaks far earlier than the paper's.
+mesh and 0.291 at paper resolution (plateau from ~0.25 s, the end of the activation ramp).
+λ_max = 1.8, so the paper's glue 0.08 breaks at λ_c = 1.064 and the central 0.18 at 1.144 (the
+saliva, K = 191 kPa, is much stiffer than the tissue: an intact layer stretches only ~10–15 % under the
+full muscle pull, an isolated central bridge ~16 %). Damage temperature τ = 0.03 (stretch units) with
+the zero-at-rest sigmoid of :func:`jaxlips.saliva.damage_update`: the smallest τ at which forward-mode
+derivatives through the breaking agree with central differences to ≤ 1e-4 on the coarse mesh (τ = 0.01
+gave 6e-4 at the best FD step, τ = 0.002 did not converge). The smooth damage at this τ starts
+softening the layer well before λ_c, which blurs the double-opening behaviour, so the presets
+(:mod:`jaxlips.scenarios`) use the hard switch for forward animations. Hard switch, coarse mesh:
+``single`` opens at the centre at frame 8 and zips out to the last glued columns by frame 11;
+``double`` shows two openings at frames 10–11 and one from frame 12 (the paper: ~45 — our central
+bridge breaks much earlier, since the muscle activation is complete at 0.25 s).
 
 Order within one step n (t = nΔt): internal force with the saliva scaled by (1 − d_{n−1});
 central-difference update; then the damage is updated from the stretch at u_n: d_n =
