@@ -15,6 +15,15 @@ corners and width), both atomically. Presets break with the hard switch (``--smo
 differentiable damage at the default temperature τ). ``--glue-strength`` (uniform glue; for ``double`` the base
 value, the patch keeping its ratio 0.18/0.08 to it), ``--evaporation-rate``, ``--lambda-max`` and
 ``--initial-moisture`` override the preset.
+
+Rendering (:mod:`jaxlips.render`, camera :meth:`~jaxlips.render.Camera.around_mouth` with the mouth
+``--mouth-px`` pixels wide, default 480): ``--video out.mp4`` writes the hard-rendered frames at
+``--fps``, the first one the mouth at rest, ready for ``jaxlips extract``; the summary then holds the
+``camera`` and the rendered mouth's ``natural_box`` (x, y, w, h in pixels: the corners at rest), the
+box to give ``jaxlips extract --box``. ``--plot curves.png`` draws the soft (differentiable) opening
+metrics per frame (:func:`~jaxlips.render.profile_metrics`, rest frame included) in the layout of
+``jaxlips extract --plot``; ``--overlay sheet.png`` writes a contact sheet of rendered frames with the
+soft opening mask's 0.5 contour (:func:`~jaxlips.render.raster_mask`) drawn on them.
 """
 
 from __future__ import annotations
@@ -221,8 +230,86 @@ def run_scenario(
         summary["files"] = [base + ".npz", base + ".json"]
     if progress:
         print(f"{sc.name}: {len(time)} frames in {wall:.1f} s", file=sys.stderr)
-    summary["arrays"] = {"damage": damage, "time": time, "gap": gap}
+    summary["arrays"] = {
+        "damage": damage, "time": time, "gap": gap, "u": u, "initial_damage": np.asarray(scene.initial_damage),
+    }
     return summary
+
+
+def _with_rest(mesh, u, damage, initial_damage, time, fps):
+    """Positions (F+1, N, 3), damage (F+1, S) and times (F+1,) with the rest frame first."""
+    pos = np.concatenate([np.asarray(mesh.nodes)[None], np.asarray(mesh.nodes)[None] + u])
+    dam = np.concatenate([np.asarray(initial_damage, damage.dtype)[None], damage])
+    t = np.concatenate([[0.0], np.asarray(time, float)])
+    return pos, dam, t
+
+
+def soft_curves(mesh, positions, damage, time):
+    """:class:`analysis.Curves` of the soft profile metrics, one row per frame (jit + vmap over frames)."""
+    import jax
+    import jax.numpy as jnp
+
+    from analysis import Curves
+
+    from .render import MouthOutline, profile_metrics
+
+    outline = MouthOutline.of(mesh)
+    f = jax.jit(jax.vmap(lambda x, d: profile_metrics(outline, x, d)))
+    m = {k: np.asarray(v, dtype=float) for k, v in f(jnp.asarray(positions), jnp.asarray(damage)).items()}
+    n = len(time)
+    return Curves(
+        frame=np.arange(n, dtype=np.int64),
+        t=np.asarray(time, float),
+        count=np.rint(m["count"]).astype(np.int64),
+        area=m["area"],
+        width=m["width"],
+        height=m["height"],
+        total_area=m["total_area"],
+        mouth_width_px=float("nan"),
+        info={"source": "jaxlips.render.profile_metrics (soft)"},
+    )
+
+
+def overlay_sheet(mesh, camera, positions, damage, time, path, *, tiles: int = 8, tile_width: int = 320):
+    """Contact sheet (PNG/JPG, written atomically) of ``tiles`` rendered frames spread over the run,
+    each with the soft mask's 0.5 contour drawn in green and its frame index and time."""
+    import cv2
+    import jax
+    import jax.numpy as jnp
+
+    from .render import MouthOutline, raster_mask, render_frame
+
+    outline = MouthOutline.of(mesh)
+    pix = jnp.asarray(camera.pixel_centres().reshape(-1, 2))
+    mask_fn = jax.jit(lambda x, d: raster_mask(outline, x, d, pix, camera.pixel))
+    pick = np.unique(np.linspace(0, len(positions) - 1, min(tiles, len(positions))).round().astype(int))
+    imgs = []
+    for f in pick:
+        img = render_frame(mesh, positions[f], damage[f], camera)
+        m = np.asarray(mask_fn(jnp.asarray(positions[f]), jnp.asarray(damage[f]))).reshape(camera.height, camera.width)
+        contours, _ = cv2.findContours((m >= 0.5).astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        cv2.drawContours(img, contours, -1, (0, 230, 0), 1, cv2.LINE_AA)
+        s = tile_width / img.shape[1]
+        img = cv2.resize(img, None, fx=s, fy=s, interpolation=cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR)
+        cv2.rectangle(img, (0, 0), (img.shape[1], 16), (0, 0, 0), -1)
+        label = f"#{f} t={time[f]:.3f}s mask contours={len(contours)}"
+        cv2.putText(img, label, (3, 12), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1, cv2.LINE_AA)
+        imgs.append(img)
+    cols = min(4, len(imgs))
+    rows = -(-len(imgs) // cols)
+    h, w = imgs[0].shape[:2]
+    sheet = np.full((rows * (h + 4), cols * (w + 4), 3), 40, np.uint8)
+    for i, img in enumerate(imgs):
+        r, c = divmod(i, cols)
+        sheet[r * (h + 4) + 2 : r * (h + 4) + 2 + h, c * (w + 4) + 2 : c * (w + 4) + 2 + w] = img
+    ext = os.path.splitext(str(path))[1].lower() or ".png"
+    if ext not in (".png", ".jpg", ".jpeg"):
+        raise ValueError(f"{path}: the overlay sheet must be .png or .jpg")
+    ok, data = cv2.imencode(ext, sheet)
+    if not ok:
+        raise ValueError(f"could not encode the overlay sheet as {ext}")
+    _atomic_write(str(path), lambda fh: fh.write(data.tobytes()))
+    return len(imgs)
 
 
 def _resolution(text: str):
@@ -256,6 +343,10 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "--smooth", action="store_true",
         help="smooth (differentiable) damage at the default temperature instead of the hard switch",
     )
+    p.add_argument("--video", default=None, metavar="OUT.mp4", help="write the rendered frames (rest frame first) as a video")
+    p.add_argument("--plot", default=None, metavar="CURVES.png", help="plot the soft opening metrics (png, pdf or svg)")
+    p.add_argument("--overlay", default=None, metavar="SHEET.png", help="contact sheet of rendered frames with the soft mask's contour")
+    p.add_argument("--mouth-px", type=int, default=480, help="rendered mouth width in pixels (default 480)")
     p.set_defaults(func=run_simulate)
     return p
 
@@ -284,9 +375,55 @@ def run_simulate(args: argparse.Namespace) -> int:
         )
     except ValueError as exc:
         raise JaxlipsError(str(exc)) from exc
-    summary.pop("arrays")
+    arrays = summary.pop("arrays")
+    render_files = []
+    if args.video or args.plot or args.overlay:
+        from .mesh import mouth_mesh
+
+        try:
+            mesh = mouth_mesh(args.resolution)
+            render_files = _render_outputs(
+                args, summary, mesh, arrays["u"], arrays["damage"], arrays["time"], arrays["initial_damage"]
+            )
+        except ValueError as exc:
+            raise JaxlipsError(str(exc)) from exc
     brief = {k: summary[k] for k in ("scenario", "frames", "dt", "steps_per_frame", "wall_time_s", "mouth_width")}
     brief["max_opening_over_width"] = max(summary["max_opening_per_frame"]) / summary["mouth_width"]
-    brief["files"] = summary.get("files", [])
+    brief["files"] = summary.get("files", []) + render_files
+    if "natural_box" in summary:
+        brief["natural_box"] = summary["natural_box"]
     print(json.dumps(brief, indent=1))
     return 0
+
+
+def _render_outputs(args, summary, mesh, u, damage, time, d0) -> list[str]:
+    """--video / --plot / --overlay; adds camera and natural_box to the summary (and rewrites
+    the summary JSON if --out was given)."""
+    from .render import Camera, natural_box, render_frames, write_video
+
+    if args.mouth_px < 16:
+        raise ValueError(f"--mouth-px must be at least 16, got {args.mouth_px}")
+    camera = Camera.around_mouth(mesh, args.mouth_px)
+    pos, dam, t = _with_rest(mesh, u, damage, d0, time, args.fps)
+    files = []
+    summary["camera"] = {k: getattr(camera, k) for k in ("x0", "y0", "pixel", "width", "height")}
+    summary["camera"]["mouth_px"] = int(args.mouth_px)
+    summary["natural_box"] = list(natural_box(mesh, camera))
+    summary["rendered_frames"] = int(len(pos))
+    if args.video:
+        write_video(args.video, render_frames(mesh, pos, dam, camera), args.fps)
+        files.append(str(args.video))
+    if args.plot:
+        from analysis import plot_curves
+
+        curves = soft_curves(mesh, pos, dam, t)
+        plot_curves(curves, args.plot, title=f"{summary['scenario']}: soft metrics (profile_metrics)")
+        files.append(str(args.plot))
+    if args.overlay:
+        overlay_sheet(mesh, camera, pos, dam, t, args.overlay)
+        files.append(str(args.overlay))
+    if args.out is not None:
+        base = os.path.join(args.out, summary["scenario"])
+        keep = {k: v for k, v in summary.items() if k != "files"}
+        _atomic_write(base + ".json", lambda fh: fh.write(json.dumps(keep, indent=1).encode()))
+    return files
