@@ -114,7 +114,7 @@ def run_fit(args: argparse.Namespace) -> int:
     if args.duration is not None:
         keep = target.t <= args.duration + 1e-9
         target = Target(t=target.t[keep], values=target.values[:, keep], count=target.count[keep], source=target.source)
-    scene, _ = scenario_scene(args.scenario, mesh, fps=fps, dtype=dtype)
+    scene, _ = scenario_scene(args.scenario, mesh, fps=fps, dtype=dtype, hard=False)
     problem = make_problem(scene, mesh, target, names)
     print(f"fitting {', '.join(names)} on {len(target.t)} frames ({mesh.num_elements} elements, {fps:g} fps)",
           file=sys.stderr)
@@ -123,7 +123,7 @@ def run_fit(args: argparse.Namespace) -> int:
     nonsticky_curves = None
     extra = {}
     if not args.no_nonsticky:
-        ns_scene, _ = scenario_scene("nonsticky", mesh, fps=fps, dtype=dtype)
+        ns_scene, _ = scenario_scene("nonsticky", mesh, fps=fps, dtype=dtype, hard=False)
         ns_names = tuple(n for n in names if n in ("onset", "muscle_gain")) or ("muscle_gain",)
         print("comparison: the best non-sticky fit (" + ", ".join(ns_names) + ")", file=sys.stderr)
         ns = fit(make_problem(ns_scene, mesh, target, ns_names), max_steps=args.max_steps, progress=False)

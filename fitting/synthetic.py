@@ -24,7 +24,7 @@ from .target import Target
 __all__ = ["SyntheticVideo", "synthetic_video", "TRUE_PARAMETERS"]
 
 #: Parameters of the built-in synthetic mouth (the ``single`` preset with evaporation).
-TRUE_PARAMETERS = {"glue_strength": 0.08, "evaporation_rate": 40.0}
+TRUE_PARAMETERS = {"glue_strength": 0.08, "evaporation_rate": 100.0}
 
 
 @dataclass
@@ -66,7 +66,7 @@ def synthetic_video(
         extra["onset"] = truth["onset"]
     if "muscle_gain" in truth:
         extra["muscle_gain"] = truth["muscle_gain"]
-    scene, _ = scenario_scene(scenario, mesh, fps=fps, dtype=dtype, dt_max=dt_max, **overrides, **extra)
+    scene, _ = scenario_scene(scenario, mesh, fps=fps, dtype=dtype, dt_max=dt_max, hard=False, **overrides, **extra)
     traj = simulate(scene, duration)
     positions = np.asarray(traj.nodes)[None] + np.asarray(traj.u)
     damage = np.asarray(traj.damage)
