@@ -3,9 +3,8 @@
     .venv/bin/python benchmarks/bench_lips.py [--resolution paper] [--duration 1.0] [--jac-duration 0.1]
 
 Wall time of ``--duration`` s of simulated time of the ``single`` scenario (float32, 60 fps,
-Δt = 1/(60·1667) ≈ 9.998e-6 s), compile included (the frame count is static, so the timed call compiles; the script reports a
-1-frame call's compile+run time to bound it), and the cost of the 2-parameter forward-mode Jacobian (glue_scale, evaporation_rate; vmap
-of two JVPs, smooth damage at the default τ) relative to a smooth forward run of ``--jac-duration`` s.
+Δt = 1/(60·1667) ≈ 9.998e-6 s), timed on a second, compiled call (the first, with its compile, is reported too), and the cost of the 2-parameter forward-mode Jacobian (glue_scale, evaporation_rate; vmap
+of two JVPs in turn, smooth damage at the default τ) relative to a smooth forward run of ``--jac-duration`` s.
 The timed 1 s run is the preset as the CLI runs it (hard switch). Also prints the nonsticky opening
 height at 0.3 s (muscle calibration) when ``--calibrate`` is given.
 """
@@ -54,17 +53,16 @@ def main() -> None:
     t_first = time.perf_counter() - t_c0
     t0 = time.perf_counter()
     gap = jax.block_until_ready(fwd(scene, n1))
+    wall_compile = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    gap = jax.block_until_ready(fwd(scene, n1))  # compiled: the run alone
     wall = time.perf_counter() - t0
     steps = n1 * scene.steps_per_frame
-    print(f"single {args.duration} s ({steps} steps): {wall:.1f} s wall (includes its compile; a 1-frame call incl. compile took {t_first:.1f} s); "
+    print(f"single {args.duration} s ({steps} steps): {wall:.1f} s wall ({wall_compile:.1f} s with its compile; a 1-frame call incl. compile took {t_first:.1f} s); "
           f"{wall / steps * 1e3:.3f} ms/step, {mesh.num_elements * steps / wall:.3g} element-steps/s; "
           f"max opening {float(np.asarray(gap).max()) / scene.mouth_width:.3f} of width", flush=True)
 
     nj = max(1, round(args.jac_duration * 60))
-
-    def measure(p):
-        s = scene.with_params(glue_scale=p[0], evaporation_rate=p[1])
-        return fwd(s, nj)
 
     smooth, _ = scenario_scene("single", mesh, hard=False, dtype=jnp.float32)
 
@@ -73,7 +71,8 @@ def main() -> None:
         return fwd(s, nj)
 
     p0 = jnp.array([1.0, 0.0], jnp.float32)
-    jac = jax.jit(lambda p: jax.vmap(lambda t: jax.jvp(measure, (p,), (t,))[1])(jnp.eye(2, dtype=p.dtype)))
+    # tangents one after the other (lax.map): vmap over them was ~13x a forward run on this CPU
+    jac = jax.jit(lambda p: jax.lax.map(lambda t: jax.jvp(measure, (p,), (t,))[1], jnp.eye(2, dtype=p.dtype)))
     t_f, _ = _timed(jax.jit(measure), p0)
     t_j, _ = _timed(jac, p0)
     print(f"2-parameter forward-mode Jacobian over {args.jac_duration} s: {t_j:.2f} s vs forward {t_f:.2f} s "

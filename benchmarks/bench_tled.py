@@ -74,7 +74,9 @@ def forward_and_jvp(model, steps):
 
     ones = jnp.ones(2, model.dtype)
     fwd = jax.jit(scalar)
-    jvp2 = jax.jit(lambda s: jax.vmap(lambda t: jax.jvp(scalar, (s,), (t,))[1])(jnp.eye(2, dtype=model.dtype)))
+    # the two tangents one after the other (lax.map): batching them with vmap was 13x slower than
+    # one forward run on this CPU (XLA's batched gathers/scatters), sequential is 2 x ~1.8x
+    jvp2 = jax.jit(lambda s: jax.lax.map(lambda t: jax.jvp(scalar, (s,), (t,))[1], jnp.eye(2, dtype=model.dtype)))
     return fwd, jvp2, ones
 
 

@@ -17,7 +17,7 @@ weight (default 1). The simulation keeps one state per video-rate frame of the s
 its curves, with the closed mouth at t = 0 prepended, are interpolated linearly to the video's times.
 
 Derivatives: :func:`residual_function` wraps the residuals in a ``jax.custom_jvp`` whose rule builds
-the whole Jacobian by one ``vmap`` of forward-mode ``jvp`` over the parameter basis, so that
+the whole Jacobian by forward-mode ``jvp`` along each parameter direction in turn (``lax.map``), so that
 ``jax.linearize`` (optimistix's ``jac="fwd"``) stores only the small (3T × P) Jacobian rather than
 every linearisation point of the time loop: memory stays flat in the number of steps.
 """
@@ -223,10 +223,10 @@ def residual_function(
         if on_jacobian is not None:
             jax.debug.callback(on_jacobian)
         basis = jnp.eye(theta.shape[0], dtype=theta.dtype)
-        y, jac_t = jax.vmap(
-            lambda v: jax.jvp(lambda th: residuals(th, problem), (theta,), (v,)), out_axes=(None, 0)
-        )(basis)
-        return y, jac_t.T @ dtheta
+        # one tangent after the other (lax.map): vmap over the tangents ran 13x slower than a forward
+        # run here (XLA CPU's batched gathers/scatters); sequential costs P x ~1.8 forward runs
+        ys, jac_t = jax.lax.map(lambda v: jax.jvp(lambda th: residuals(th, problem), (theta,), (v,)), basis)
+        return ys[0], jac_t.T @ dtheta
 
     return fn
 
@@ -234,4 +234,4 @@ def residual_function(
 def jacobian(problem: FitProblem, theta: Array) -> Array:
     """(3T, P) Jacobian of the residuals w.r.t. θ, by forward mode."""
     basis = jnp.eye(theta.shape[0], dtype=theta.dtype)
-    return jax.vmap(lambda v: jax.jvp(lambda th: residuals(th, problem), (theta,), (v,))[1])(basis).T
+    return jax.lax.map(lambda v: jax.jvp(lambda th: residuals(th, problem), (theta,), (v,))[1], basis).T
