@@ -25,7 +25,12 @@ Rest frames. Up to ``SAMPLES`` frames spread over the first ``SCAN_S`` seconds a
 mouth is taken at rest in the frames whose box is least dark (highest dark level, see
 :mod:`analysis.threshold`) -- the more closed half, at most 9, and within 30 % of the observed
 range of dark levels from the least dark frame -- and the corners and row are the
-medians over those frames. The frames used are reported. For a file in which no face is found in
+medians over those frames. The face route measures the dark level in the median box of all the
+frames' lines. The close-up route measures it in one region holding every frame's line (leftmost
+to rightmost corner, above the highest and below the lowest line), then keeps the frames whose
+line lies within a quarter width of the rest frames' median line: on a short clip whose mouth is
+wide open in most frames, the majority line is the open cavity's, and a box or a consistency
+check built on it would take open frames as the rest. The frames used are reported. For a file in which no face is found in
 the first seconds, the rest of the file (up to ``SCAN_MAX_S``) is scanned for a face before the
 close-up search is tried on the first frames.
 """
@@ -245,23 +250,46 @@ def _lips_line(grey: np.ndarray) -> MouthLine | None:
     return line
 
 
+def _rest(level: np.ndarray) -> list[int]:
+    """Indices of the rest frames from per-frame dark levels (higher = more closed): the more
+    closed half, at most 9, and no more than 30 % of the observed range below the most closed."""
+    order = np.argsort(-level, kind="stable")
+    n_rest = int(min(9, max(1, (len(level) + 1) // 2)))
+    near = level >= level.max() - 0.3 * (level.max() - level.min())
+    return sorted(i for i in order[:n_rest].tolist() if near[i]) or [int(order[0])]
+
+
 def _choose(
-    found: Sequence[tuple[int, np.ndarray, MouthLine]], shape: tuple[int, int]
+    found: Sequence[tuple[int, np.ndarray, MouthLine]], shape: tuple[int, int],
+    level: np.ndarray | None = None,
 ) -> tuple[Box, tuple[int, ...]]:
-    """Median box over the rest frames (least dark inside the provisional box)."""
+    """Median box over the rest frames: least dark inside the provisional (median) box, or by the
+    given per-frame dark ``level``."""
     H, W = shape
     lines = np.array([[ln.x_left, ln.x_right, ln.y] for _, _, ln in found])
-    l, r, y = np.median(lines, axis=0)
-    box = box_from_corners(l, r, y, W, H)
-    k = max(1.0, 5e-4 * box.w * box.w)
-    level = np.array([dark_level(box.crop(g), k) for _, g, _ in found])
-    order = np.argsort(-level, kind="stable")
-    # the more closed half, and no more than 30 % of the observed range below the most closed
-    n_rest = int(min(9, max(1, (len(found) + 1) // 2)))
-    near = level >= level.max() - 0.3 * (level.max() - level.min())
-    rest = sorted(i for i in order[:n_rest].tolist() if near[i]) or [int(order[0])]
+    if level is None:
+        l, r, y = np.median(lines, axis=0)
+        box = box_from_corners(l, r, y, W, H)
+        k = max(1.0, 5e-4 * box.w * box.w)
+        level = np.array([dark_level(box.crop(g), k) for _, g, _ in found])
+    rest = _rest(np.asarray(level))
     l, r, y = np.median(lines[rest], axis=0)
     return box_from_corners(l, r, y, W, H), tuple(int(found[i][0]) for i in rest)
+
+
+def _closedness(found: Sequence[tuple[int, np.ndarray, MouthLine]], shape: tuple[int, int]) -> np.ndarray:
+    """Per-frame dark level in one region that holds every candidate mouth line (from the leftmost
+    to the rightmost corner, 0.35 w above the highest line to 0.55 w below the lowest): an opening
+    darkens its frame wherever it is, whichever lines the majority of the frames show."""
+    H, W = shape
+    lines = np.array([[ln.x_left, ln.x_right, ln.y] for _, _, ln in found])
+    x0, x1 = max(0, int(round(lines[:, 0].min()))), min(W, int(round(lines[:, 1].max())))
+    w = max(4, x1 - x0)
+    y0 = max(0, int(round(lines[:, 2].min() - 0.35 * w)))
+    y1 = min(H, int(round(lines[:, 2].max() + 0.55 * w)))
+    region = Box(min(x0, max(0, W - w)), y0, min(w, W), max(2, y1 - y0))
+    k = max(1.0, 5e-4 * region.w * region.w)
+    return np.array([dark_level(region.crop(g), k) for _, g, _ in found])
 
 
 def _prepared(frames: Iterable[Frame]) -> list[tuple[int, np.ndarray, np.ndarray]]:
@@ -302,14 +330,19 @@ def _lips_route(frames) -> AutoBox | None:
     lips = [(i, g, ln) for i, _, g in frames if (ln := _lips_line(g)) is not None]
     if len(lips) < max(1, len(frames) // 3):
         return None
-    # a close-up mouth stays put: drop frames whose line is far from the median one
-    med = np.median(np.array([[ln.x_left, ln.x_right, ln.y] for _, _, ln in lips]), axis=0)
+    # Closedness first, in a region common to all candidates: once the mouth is wide open for most
+    # of a short clip, the majority (median) line is the open cavity's, not the lips' at rest.
+    shape = frames[0][2].shape
+    level = _closedness(lips, shape)
+    lines = np.array([[ln.x_left, ln.x_right, ln.y] for _, _, ln in lips])
+    # a close-up mouth stays put: drop frames whose line is far from the rest frames' median one
+    med = np.median(lines[_rest(level)], axis=0)
     tol = 0.25 * (med[1] - med[0])
-    lips = [(i, g, ln) for i, g, ln in lips
-            if abs(ln.x_left - med[0]) < tol and abs(ln.x_right - med[1]) < tol and abs(ln.y - med[2]) < tol]
-    if not lips:
+    keep = [j for j, (l, r, y) in enumerate(lines)
+            if abs(l - med[0]) < tol and abs(r - med[1]) < tol and abs(y - med[2]) < tol]
+    if not keep:
         return None
-    box, used = _choose(lips, frames[0][2].shape)
+    box, used = _choose([lips[j] for j in keep], shape, level[keep])
     return AutoBox(box, "lips", used, len(frames), None, _colour(box, frames, used))
 
 

@@ -152,14 +152,7 @@ def test_rendered_video_analysis_agrees_with_the_soft_metrics(mesh, outline, run
     "name",
     [
         "nonsticky",
-        pytest.param(
-            "single",
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="analysis.auto_box takes the open frames 11-15 as rest frames on this 0.37 s clip "
-                "(the zippered mouth is least dark once wide open) and finds a 307 px box for 480 px",
-            ),
-        ),
+        "single",
         "double",
     ],
 )
