@@ -109,8 +109,10 @@ class Scene(eqx.Module):
     """A sticky-lip scene (see the module doc). Build it with :func:`make_scene`.
 
     Attributes (S saliva elements, C contour columns):
-        model: the TLED model (materials per element, fixed nodes as prescribed zero displacement).
-        saliva_elements: (S,) element ids. saliva_normal: (S, 3) reference layer normals.
+        model: the TLED model (materials per element, fixed nodes as prescribed zero displacement);
+            its elements are the mesh's tissue elements followed by its saliva elements, in the
+            order of ``saliva_elements``.
+        saliva_elements: (S,) element ids in the mesh. saliva_normal: (S, 3) reference layer normals.
         saliva_position: (S,) x / (mouth_width/2) of each saliva element.
         glue: (S,) glue field g. glue_scale: scalar factor on it (fit). lambda_max: λ_max (fit).
         moisture: :class:`~jaxlips.moisture.Moisture`. muscles: :class:`~jaxlips.muscles.MuscleSet`.
@@ -223,9 +225,14 @@ def make_scene(
     prescribed = np.zeros((3, mesh.num_nodes), bool)
     prescribed[:, mesh.fixed_nodes] = True
     bcs = eqx.tree_at(lambda b: b.prescribed, bcs, prescribed)
+    # The model holds the tissue elements first and the saliva elements last, in the order of
+    # mesh.saliva_elements, so the step reads the saliva's F and applies its damage through static
+    # slices instead of a gather and a scatter (measured on the paper mesh: 543 -> 461 µs per step).
+    tissue = np.flatnonzero(~sal)
+    order = np.concatenate([tissue, np.asarray(mesh.saliva_elements)])
     model = make_model(
-        mesh.nodes, mesh.elements, mu=mu, bulk=bulk, density=rho, dt=dt, damping=damping,
-        hg_kappa=HG_KAPPA, bcs=bcs, dtype=dtype,
+        mesh.nodes, mesh.elements[order], mu=mu[order], bulk=bulk[order], density=rho[order], dt=dt,
+        damping=damping, hg_kappa=HG_KAPPA, bcs=bcs, dtype=dtype,
     )
     f = lambda a: jnp.asarray(a, dtype)  # noqa: E731
     if muscles is None:
@@ -327,10 +334,10 @@ def _run(scene: Scene, n_frames: int, spf: int, hard: bool):
     a, b, c = _central_difference_coefficients(mass, model.damping, dt)
     pattern = scene.muscles.force_pattern(mass)
     prescribed = model.bcs.prescribed
-    sal = scene.saliva_elements
+    n_tissue = model.num_elements - scene.saliva_elements.shape[0]  # saliva elements are last
     normal = scene.saliva_normal
     glue = scene.glue * scene.glue_scale
-    ones = jnp.ones(model.num_elements, model.dtype)
+    ones = jnp.ones(n_tissue, model.dtype)
     dtype = model.dtype
 
     def threshold(t):
@@ -338,12 +345,12 @@ def _run(scene: Scene, n_frames: int, spf: int, hard: bool):
 
     def step(s: _State, n):
         t = n.astype(dtype) * dt
-        scale = ones.at[sal].set(1.0 - s.damage)
+        scale = jnp.concatenate([ones, 1.0 - s.damage])
         f_int, f_def = _internal_force_k(kernel, s.u, scale)
         r = scene.muscles.activation(t) * pattern
         u_next = a * (r - f_int) + b * s.u + c * s.u_prev
         u_next = jnp.where(prescribed, 0.0, u_next)
-        lam = layer_stretch(f_def[:, :, sal], normal)
+        lam = layer_stretch(f_def[:, :, n_tissue:], normal)
         lam_c = threshold(t)
         damage = damage_update(s.damage, lam, lam_c, scene.tau, hard=hard)
         excess = jnp.maximum(s.excess, lam - lam_c)
