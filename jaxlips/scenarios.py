@@ -163,7 +163,7 @@ def run_scenario(
 ) -> dict:
     """Simulate a preset; if ``out`` is given write ``out/NAME.npz`` and ``out/NAME.json``.
 
-    Runs in chunks of frames (one compiled chunk, state carried over) so progress can be reported.
+    With ``progress``, the frame count is reported on stderr about every tenth of the run.
     Returns the summary dict (plus ``"trajectory"`` arrays under the key ``"arrays"``).
     """
     import jax
@@ -178,7 +178,7 @@ def run_scenario(
     scene, sc = scenario_scene(name, mesh, fps=fps, hard=hard, dtype=jnp.dtype(dtype), **overrides)
     duration = sc.duration if duration is None else float(duration)
     t0 = _time.perf_counter()
-    traj = simulate(scene, duration)
+    traj = simulate(scene, duration, progress=progress)
     jax.block_until_ready(traj.u)
     wall = _time.perf_counter() - t0
     u = np.asarray(traj.u)

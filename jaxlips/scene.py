@@ -325,8 +325,16 @@ class _State(NamedTuple):
     bad: Array
 
 
+def _report_frame(k, n_frames):
+    import sys
+
+    k = int(k) + 1
+    if k == n_frames or k % max(1, n_frames // 10) == 0:
+        print(f"  simulated frame {k}/{n_frames}", file=sys.stderr, flush=True)
+
+
 @eqx.filter_jit
-def _run(scene: Scene, n_frames: int, spf: int, hard: bool):
+def _run(scene: Scene, n_frames: int, spf: int, hard: bool, progress: bool = False):
     model = scene.model
     dt = model.dt
     kernel = _Kernel.of(model)
@@ -359,6 +367,8 @@ def _run(scene: Scene, n_frames: int, spf: int, hard: bool):
 
     def frame(s: _State, k):
         s, _ = jax.lax.scan(step, s, k * spf + jnp.arange(spf, dtype=jnp.int32))
+        if progress:
+            jax.debug.callback(_report_frame, k, n_frames, ordered=True)
         t_end = ((k + 1) * spf).astype(dtype) * dt
         m = scene.moisture.at(t_end, hard=hard)
         out = (s.u.T, s.damage, s.excess, jnp.broadcast_to(m, s.damage.shape), threshold(t_end))
@@ -383,6 +393,7 @@ def simulate(
     n_frames: int | None = None,
     hard: bool | None = None,
     check_finite: bool = True,
+    progress: bool = False,
 ) -> SceneTrajectory:
     """Run the scene from rest for ``duration`` seconds (or ``n_frames`` frames), one state per frame.
 
@@ -393,6 +404,7 @@ def simulate(
         hard: override ``scene.hard`` (hard-switch damage, exact moisture clamp).
         check_finite: raise :class:`~jaxlips.errors.SimulationError` on NaN/inf (skipped under
             transformations).
+        progress: print "simulated frame k/n" on stderr about every tenth of the run.
 
     Memory grows only with the saved frames; ``lax.scan`` over frames, inner scan over the
     ``scene.steps_per_frame`` steps of a frame.
@@ -411,7 +423,7 @@ def simulate(
     n_frames = int(n_frames)
     if n_frames < 1:
         raise ValueError(f"n_frames must be >= 1, got {n_frames}")
-    traj = _run(scene, n_frames, scene.steps_per_frame, scene.hard if hard is None else bool(hard))
+    traj = _run(scene, n_frames, scene.steps_per_frame, scene.hard if hard is None else bool(hard), bool(progress))
     if check_finite:
         try:
             bad = int(traj.first_nonfinite_step)
