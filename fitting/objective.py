@@ -172,9 +172,9 @@ def current_values(problem: FitProblem) -> dict[str, float]:
 
 def scene_at(problem: FitProblem, theta: Array) -> Scene:
     """The scene with the parameters θ."""
-    kw = {}
-    for n, v in from_theta(problem, theta).items():
-        kw["glue_scale" if n == "glue_strength" else n] = v / problem.glue_ref if n == "glue_strength" else v
+    kw = dict(from_theta(problem, theta))
+    if "glue_strength" in kw:  # the fitted strength rescales the scene's whole glue field
+        kw["glue_scale"] = kw.pop("glue_strength") / problem.glue_ref
     return problem.scene.with_params(**kw)
 
 

@@ -46,6 +46,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
 from .errors import JaxlipsError
+from .io.atomic import atomic_path
 from .mesh import LOWER_LIP, SALIVA, SKIN, UPPER_LIP, LipMesh
 
 __all__ = [
@@ -200,28 +201,23 @@ def write_video(path: str | os.PathLike, frames: Iterable[np.ndarray], fps: floa
     path = Path(path)
     if fps <= 0:
         raise ValueError(f"fps must be positive, got {fps}")
-    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}{path.suffix or '.mp4'}")
     writer = None
     count = 0
-    try:
-        for frame in frames:
+    with atomic_path(path, suffix=path.suffix or ".mp4") as tmp:
+        try:
+            for frame in frames:
+                if writer is None:
+                    h, w = frame.shape[:2]
+                    writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), float(fps), (w, h))
+                    if not writer.isOpened():
+                        raise JaxlipsError(f"OpenCV cannot write a video to {path} (codec mp4v)")
+                writer.write(np.ascontiguousarray(frame))
+                count += 1
             if writer is None:
-                h, w = frame.shape[:2]
-                writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), float(fps), (w, h))
-                if not writer.isOpened():
-                    raise JaxlipsError(f"OpenCV cannot write a video to {path} (codec mp4v)")
-            writer.write(np.ascontiguousarray(frame))
-            count += 1
-        if writer is None:
-            raise JaxlipsError("no frames to write")
-        writer.release()
-        writer = None
-        os.replace(tmp, path)
-    finally:
-        if writer is not None:
-            writer.release()
-        if tmp.exists():
-            tmp.unlink()
+                raise JaxlipsError("no frames to write")
+        finally:
+            if writer is not None:
+                writer.release()
     return count
 
 

@@ -344,15 +344,19 @@ def _corners(k: _Kernel, u_t: Array) -> list[list[Array]]:
     return [[u_t[i][k.conn[a]] for a in range(8)] for i in range(3)]
 
 
+def _corner_sum(values: list[Array], weights: tuple, col: int) -> Array:
+    """Σ_a values[a] · weights[a][col] over the 8 corners, (E,): written out, no reduction."""
+    acc = values[0] * weights[0][col]
+    for a in range(1, 8):
+        acc = acc + values[a] * weights[a][col]
+    return acc
+
+
 def _deformation_gradient(k: _Kernel, u_e) -> Array:
     rows = []
     for i in range(3):
-        row = []
-        for j in range(3):
-            acc = u_e[i][0] * k.grad[0][j]
-            for a in range(1, 8):
-                acc = acc + u_e[i][a] * k.grad[a][j]
-            row.append(acc + 1.0 if i == j else acc)
+        row = [_corner_sum(u_e[i], k.grad, j) for j in range(3)]
+        row[i] = row[i] + 1.0
         rows.append(jnp.stack(row))
     return jnp.stack(rows)
 
@@ -367,12 +371,7 @@ def _element_forces(k: _Kernel, u_e, f_def: Array, scale: Array | None) -> list[
         p, k_hg = p * scale, k_hg * scale
     out = []
     for i in range(3):
-        modes = []
-        for m in range(4):
-            acc = u_e[i][0] * k.gamma[0][m]
-            for a in range(1, 8):
-                acc = acc + u_e[i][a] * k.gamma[a][m]
-            modes.append(acc * k_hg)
+        modes = [_corner_sum(u_e[i], k.gamma, m) * k_hg for m in range(4)]
         row = []
         for a in range(8):
             f = p[i, 0] * k.grad[a][0] + p[i, 1] * k.grad[a][1] + p[i, 2] * k.grad[a][2]
@@ -437,9 +436,7 @@ def strain_energy(model: TLEDModel, u: Float[ArrayLike, "N 3"]) -> Float[Array, 
     hg = 0.0
     for i in range(3):
         for m in range(4):
-            mode = u_e[i][0] * k.gamma[0][m]
-            for a in range(1, 8):
-                mode = mode + u_e[i][a] * k.gamma[a][m]
+            mode = _corner_sum(u_e[i], k.gamma, m)
             hg = hg + mode * mode
     return jnp.sum(k.p_scale * psi + 0.5 * k.k_hg * hg)
 

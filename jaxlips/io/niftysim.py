@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ModelFileError
+from .atomic import atomic_path
 from ..loads import LoadShape
 from ..tled import BoundaryConditions, TLEDModel, make_model
 
@@ -350,15 +351,8 @@ def write_displacements(path: str | os.PathLike, u: np.ndarray, header: str | No
     path = Path(path)
     u = np.asarray(u)
     fmt = "%.17g" if u.dtype == np.float64 else "%.9g"
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        with open(tmp, "w") as fh:
-            if header:
-                for line in header.splitlines():
-                    fh.write(f"# {line}\n")
-            ids = np.arange(len(u))
-            np.savetxt(fh, np.column_stack([ids, u]), fmt=["%d", fmt, fmt, fmt])
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    with atomic_path(path) as tmp, open(tmp, "w") as fh:
+        if header:
+            for line in header.splitlines():
+                fh.write(f"# {line}\n")
+        np.savetxt(fh, np.column_stack([np.arange(len(u)), u]), fmt=["%d", fmt, fmt, fmt])
