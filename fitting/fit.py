@@ -24,7 +24,13 @@ from .objective import (
 )
 from .result import FitResult
 
-__all__ = ["fit", "covariance"]
+__all__ = ["fit", "covariance", "search_start", "SEARCH_FACTORS", "SEARCHED"]
+
+#: Factors of the start value tried for each searched parameter before Levenberg–Marquardt (a log
+#: grid from 0.4x to 2.5x; see :func:`search_start`).
+SEARCH_FACTORS = (0.4, 0.63, 1.0, 1.58, 2.5)
+#: The parameters the start search varies (the physical ones; nuisances stay at their start).
+SEARCHED = ("glue_strength", "evaporation_rate")
 
 
 def covariance(jac: np.ndarray, res: np.ndarray) -> np.ndarray:
@@ -33,6 +39,30 @@ def covariance(jac: np.ndarray, res: np.ndarray) -> np.ndarray:
     dof = max(m - p, 1)
     s2 = float(np.sum(res**2)) / dof
     return s2 * np.linalg.pinv(jac.T @ jac)
+
+
+def search_start(problem: FitProblem, theta0, factors=SEARCH_FACTORS, searched=SEARCHED):
+    """The best point of a log grid around θ0: each searched parameter times each of ``factors``
+    (the others at θ0). The loss of a sticky mouth is not convex in the glue strength and the
+    evaporation rate far from the optimum — a wrong pair opens the lips in other frames, and the
+    zipper's stages (columns breaking in bursts) give the loss plateaus and local minima — so LM
+    starts from the grid's best point. Returns (θ, loss at θ, number of simulations).
+    """
+    idx = [i for i, n in enumerate(problem.names) if n in searched and PARAMETERS[n].log]
+    if not idx or len(factors) < 2:
+        return theta0, None, 0
+    logs = np.log(np.asarray(factors, dtype=np.float64))
+    grids = np.meshgrid(*([logs] * len(idx)), indexing="ij")
+    pts = np.repeat(np.asarray(theta0, dtype=np.float64)[None], grids[0].size, axis=0)
+    for g, i in zip(grids, idx):
+        pts[:, i] += g.ravel()
+    pts = jnp.asarray(pts, theta0.dtype)
+    loss = lambda th: 0.5 * jnp.sum(residuals(th, problem) ** 2)  # noqa: E731
+    batch = jax.vmap(loss) if problem.tangents == "vmap" else (lambda p: jax.lax.map(loss, p))
+    losses = np.asarray(jax.jit(batch)(pts))
+    losses = np.where(np.isfinite(losses), losses, np.inf)
+    best = int(np.argmin(losses))
+    return pts[best], float(losses[best]), int(len(pts))
 
 
 def _interp_curves(problem: FitProblem, theta) -> np.ndarray:
@@ -45,11 +75,15 @@ def fit(
     start: dict[str, float] | None = None,
     *,
     max_steps: int = 30,
-    rtol: float = 1e-6,
-    atol: float = 1e-6,
+    rtol: float = 1e-4,
+    atol: float = 1e-4,
     progress: bool | Callable[[dict], None] = True,
+    search: bool = True,
 ) -> FitResult:
     """Fit ``problem.names`` by Levenberg–Marquardt; ``start`` defaults to the scene's values.
+
+    ``search``: first pick the best point of a log grid around the start (:func:`search_start`;
+    the glue strength and evaporation rate, 0.4x to 2.5x), then run LM from there.
 
     Progress: one line per iteration on stderr (loss, step size, parameters), or a callable given
     each iteration's dict. A fit that does not converge within ``max_steps`` is returned with
@@ -87,8 +121,20 @@ def fit(
     start_res = np.asarray(jax.jit(residuals)(theta0, problem))
     if not np.all(np.isfinite(start_res)):
         raise FitError("the simulation at the start values produced NaN/inf; choose other start values")
+    theta_lm, n_search = theta0, 0
+    if search:
+        theta_lm, search_loss, n_search = search_start(problem, theta0)
+        if n_search:
+            vals = {n: float(v) for n, v in from_theta(problem, theta_lm).items()}
+            history.append({"iteration": -1, "loss": search_loss, "step_size": float("nan"), **vals})
+            if progress is True:
+                pars = ", ".join(f"{n}={v:.5g}" for n, v in vals.items())
+                print(f"  start search: best of {n_search} simulations  loss {search_loss:.6e}  {pars}",
+                      file=sys.stderr, flush=True)
+            elif callable(progress):
+                progress(history[-1])
     sol = optx.least_squares(
-        fn, solver, theta0, args=problem, options=dict(jac="fwd"), max_steps=max_steps, throw=False
+        fn, solver, theta_lm, args=problem, options=dict(jac="fwd"), max_steps=max_steps, throw=False
     )
     theta = sol.value
     if not np.all(np.isfinite(np.asarray(theta))):
@@ -116,7 +162,7 @@ def fit(
         converged=converged,
         message=_message(sol),
         iterations=int(sol.stats.get("num_steps", len(history))),
-        n_residual_evals=counts["res"] + 2,  # + the start and end evaluations above
+        n_residual_evals=counts["res"] + 2 + n_search,  # + the start, end and search evaluations
         n_jacobian_evals=counts["jac"] + 1,
         wall_time=wall,
         loss=0.5 * float(np.sum(res**2)),

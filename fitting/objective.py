@@ -11,6 +11,13 @@ muscle gain) as their logarithm, the onset time as itself. Nuisance parameters, 
   glue, so it must be free for the glue to be judged on the *shape* of the opening (zipper vs all at
   once).
 
+Measurement model: the analysis sees an opening slightly smaller than the soft metrics' geometric
+gap — about a pixel of its work image (``Target.work_width``) in height and ~2.7 px in width
+(thresholded, median-blurred edges; ``benchmarks/calibrate_soft_metrics.py`` measures it on hard
+renders: :data:`MEASUREMENT_INSET_PX`). The simulated curves are passed through
+``x ↦ x − d (1 − exp(−x/d))`` with d the inset in metric units (≈ x − d for openings larger than d,
+smoothly 0 for closed lips), so a fit compares like with like at any video resolution.
+
 Residual vector: for each metric m in (area, width, height), (sim_m(t_k) − video_m(t_k)) · w_m / s_m
 stacked over the T video frames, where s_m is the largest value of the video's curve and w_m a user
 weight (default 1). The simulation keeps one state per video-rate frame of the scene (``scene.fps``);
@@ -19,7 +26,9 @@ its curves, with the closed mouth at t = 0 prepended, are interpolated linearly 
 Derivatives: :func:`residual_function` wraps the residuals in a ``jax.custom_jvp`` whose rule builds
 the whole Jacobian by forward-mode ``jvp`` along each parameter direction in turn (``lax.map``), so that
 ``jax.linearize`` (optimistix's ``jac="fwd"``) stores only the small (3T × P) Jacobian rather than
-every linearisation point of the time loop: memory stays flat in the number of steps.
+every linearisation point of the time loop: memory stays flat in the number of steps. The P tangents
+go through the simulation batched (``vmap``) on small meshes and one after the other (``lax.map``) on
+large ones (:data:`VMAP_MAX_ELEMENTS`).
 """
 
 from __future__ import annotations
@@ -34,7 +43,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array
 
-from jaxlips.render import MouthOutline, profile_metrics
+from jaxlips.render import VISIBLE_GAP, MouthOutline, profile_metrics
 from jaxlips.scene import Scene, simulate
 
 from ._errors import FitError
@@ -42,6 +51,10 @@ from .target import FITTED_METRICS, Target
 
 __all__ = [
     "PARAMETERS",
+    "OPENING_RISE",
+    "fit_scene",
+    "measured",
+    "MEASUREMENT_INSET_PX",
     "FitProblem",
     "make_problem",
     "simulated_curves",
@@ -71,6 +84,58 @@ PARAMETERS: dict[str, ParameterSpec] = {
 }
 
 
+#: Muscle activation ramp (s) of the fitted scenes. The presets ramp in 0.25 s, so the lips tear open
+#: within two or three frames and a break only tells the product g·s(M(t)) at one instant; with a
+#: 1 s ramp the zipper runs in stages over ~0.3 s (the stretch rises slowly, the front stalls between
+#: columns), the stages sample the breaking threshold at different moistures, and the glue strength
+#: and the evaporation rate can be told apart (measured: the Gauss–Newton correlation of the two
+#: falls from 0.999 to the value in the closing note of the fitting issue).
+OPENING_RISE = 1.0
+
+
+def fit_scene(scenario: str, mesh, *, fps: float, dtype=jnp.float32, rise: float = OPENING_RISE,
+              dt_max: float = 1e-5, **params) -> Scene:
+    """The smooth (differentiable) scene a fit starts from: the ``scenario`` preset on ``mesh`` at
+    ``fps`` with the fitting ramp ``rise``; ``params``: glue_strength, evaporation_rate, onset,
+    muscle_gain, lambda_max overrides."""
+    from jaxlips.scenarios import scenario_scene
+
+    scene, _ = scenario_scene(scenario, mesh, fps=fps, dtype=dtype, dt_max=dt_max, hard=False, rise=rise, **params)
+    return scene
+
+
+#: Largest model (elements) whose Jacobian tangents are batched with ``vmap``. Measured (float32,
+#: 2-core CPU): on the coarse mouth (284 elements) one forward-mode tangent run alone costs ~8x a
+#: forward run (the step is overhead-bound and the JVP doubles its operations), while vmap over 4
+#: tangents costs 6.2x a forward run in all; on the large TLED benchmark models vmap's batched
+#: gathers/scatters made it ~13x a forward run, against ~1.8x per tangent one after the other
+#: (``lax.map``). ``benchmarks/bench_fit.py`` measures both on each mouth resolution.
+VMAP_MAX_ELEMENTS = 1500
+
+
+#: What the analysis loses of an opening, in pixels of its work image (area: per unit of opening
+#: width), measured by ``benchmarks/calibrate_soft_metrics.py`` over 98 frames of smooth renders
+#: (coarse mesh, 240 and 480 px mouths, single/double/non-sticky): medians (quartiles) area
+#: −1.00 (−1.07/−0.90) px, width −2.66 (−4.61/−1.52) px, height −0.95 (−1.39/−0.69) px.
+MEASUREMENT_INSET_PX = {"area": 1.00, "width": 2.66, "height": 0.95}
+
+
+def measured(curves: Array, work_width: float) -> Array:
+    """The measurement model: soft curves (3, F) (area, width, height) → what the analysis would
+    measure at ``work_width`` px (see the module docstring)."""
+    area, width, height = curves
+    px = 1.0 / work_width
+
+    def shrink(x, d):
+        return x - d * (1.0 - jnp.exp(-x / d))
+
+    return jnp.stack([
+        shrink(area, MEASUREMENT_INSET_PX["area"] * px * jnp.maximum(width, 1e-3)),
+        shrink(width, MEASUREMENT_INSET_PX["width"] * px),
+        shrink(height, MEASUREMENT_INSET_PX["height"] * px),
+    ])
+
+
 class FitProblem(eqx.Module):
     """Everything a residual evaluation needs.
 
@@ -82,6 +147,10 @@ class FitProblem(eqx.Module):
             at ``glue_scale = 1`` (the fitted glue strength rescales the whole field).
         n_frames: frames simulated (covering the last target time).
         tau, visible_gap: soft-metric settings (see :func:`jaxlips.render.profile_metrics`).
+        tangents: how the Jacobian's P tangents go through the simulation: ``"vmap"`` (all at once)
+            or ``"map"`` (one after the other). See :data:`VMAP_MAX_ELEMENTS`.
+        work_width: the target's analysis work width (px) for the measurement model; None: compare
+            the soft metrics as they are.
     """
 
     scene: Scene
@@ -93,7 +162,9 @@ class FitProblem(eqx.Module):
     glue_ref: float = eqx.field(static=True)
     n_frames: int = eqx.field(static=True)
     tau: float = eqx.field(static=True, default=1e-4)
-    visible_gap: float = eqx.field(static=True, default=4e-4)
+    visible_gap: float = eqx.field(static=True, default=VISIBLE_GAP)
+    tangents: str = eqx.field(static=True, default="vmap")
+    work_width: float | None = eqx.field(static=True, default=None)
 
     @property
     def num_residuals(self) -> int:
@@ -109,9 +180,13 @@ def make_problem(
     glue_ref: float = 0.08,
     weights: Sequence[float] = (1.0, 1.0, 1.0),
     tau: float = 1e-4,
-    visible_gap: float = 4e-4,
+    visible_gap: float = VISIBLE_GAP,
+    tangents: str = "auto",
+    measurement: bool = True,
 ) -> FitProblem:
-    """Set up a fit of ``names`` so that ``scene`` (built on ``mesh``) matches ``target``."""
+    """Set up a fit of ``names`` so that ``scene`` (built on ``mesh``) matches ``target``.
+
+    ``measurement``: pass the simulated curves through the analysis' measurement model (module doc)."""
     names = tuple(names)
     unknown = [n for n in names if n not in PARAMETERS]
     if unknown:
@@ -121,6 +196,10 @@ def make_problem(
     w = np.asarray(weights, dtype=np.float64)
     if w.shape != (3,) or np.any(w < 0) or not np.any(w > 0):
         raise FitError(f"weights must be 3 non-negative numbers (area, width, height), got {weights}")
+    if tangents == "auto":
+        tangents = "vmap" if scene.model.num_elements <= VMAP_MAX_ELEMENTS else "map"
+    if tangents not in ("vmap", "map"):
+        raise FitError(f"tangents must be 'auto', 'vmap' or 'map', got {tangents!r}")
     n_frames = max(2, math.ceil(target.duration * scene.fps - 1e-9))
     dtype = scene.dtype
     return FitProblem(
@@ -134,6 +213,8 @@ def make_problem(
         n_frames=int(n_frames),
         tau=float(tau),
         visible_gap=float(visible_gap),
+        tangents=tangents,
+        work_width=float(target.work_width) if measurement else None,
     )
 
 
@@ -189,6 +270,8 @@ def simulated_curves(problem: FitProblem, theta: Array) -> tuple[Array, Array]:
         return jnp.stack([m[k] for k in FITTED_METRICS])
 
     curves = jax.vmap(metrics)(positions, traj.damage).T  # (3, F)
+    if problem.work_width is not None:
+        curves = measured(curves, problem.work_width)
     curves = jnp.concatenate([jnp.zeros((3, 1), curves.dtype), curves], axis=1)
     times = jnp.concatenate([jnp.zeros(1, traj.time.dtype), traj.time])
     return times, curves
@@ -222,16 +305,23 @@ def residual_function(
         dtheta = tangents[0]
         if on_jacobian is not None:
             jax.debug.callback(on_jacobian)
-        basis = jnp.eye(theta.shape[0], dtype=theta.dtype)
-        # one tangent after the other (lax.map): vmap over the tangents ran 13x slower than a forward
-        # run here (XLA CPU's batched gathers/scatters); sequential costs P x ~1.8 forward runs
-        ys, jac_t = jax.lax.map(lambda v: jax.jvp(lambda th: residuals(th, problem), (theta,), (v,)), basis)
-        return ys[0], jac_t.T @ dtheta
+        ys, jac = _jacobian(problem, theta)
+        return ys, jac @ dtheta
 
     return fn
 
 
+def _jacobian(problem: FitProblem, theta: Array) -> tuple[Array, Array]:
+    """Residuals (3T,) and their Jacobian (3T, P) by forward mode, tangents as ``problem.tangents``."""
+    basis = jnp.eye(theta.shape[0], dtype=theta.dtype)
+    push = lambda v: jax.jvp(lambda th: residuals(th, problem), (theta,), (v,))  # noqa: E731
+    if problem.tangents == "vmap":
+        ys, jac_t = jax.vmap(push)(basis)
+    else:
+        ys, jac_t = jax.lax.map(push, basis)
+    return ys[0], jac_t.T
+
+
 def jacobian(problem: FitProblem, theta: Array) -> Array:
     """(3T, P) Jacobian of the residuals w.r.t. θ, by forward mode."""
-    basis = jnp.eye(theta.shape[0], dtype=theta.dtype)
-    return jax.lax.map(lambda v: jax.jvp(lambda th: residuals(th, problem), (theta,), (v,))[1], basis).T
+    return _jacobian(problem, theta)[1]

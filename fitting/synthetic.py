@@ -16,9 +16,9 @@ import numpy as np
 
 from jaxlips.mesh import LipMesh, mouth_mesh
 from jaxlips.render import Camera, natural_box, render_frames, write_video
-from jaxlips.scenarios import scenario_scene
 from jaxlips.scene import simulate
 
+from .objective import OPENING_RISE, fit_scene
 from .target import Target
 
 __all__ = ["SyntheticVideo", "synthetic_video", "TRUE_PARAMETERS"]
@@ -46,12 +46,13 @@ def synthetic_video(
     scenario: str = "single",
     resolution="coarse",
     truth: dict[str, float] | None = None,
-    duration: float = 0.5,
+    duration: float = 0.8,
     fps: float = 30.0,
     mouth_px: int = 240,
     video: str | os.PathLike | None = None,
     dtype=jnp.float32,
     dt_max: float = 1e-5,
+    rise: float = OPENING_RISE,
 ) -> SyntheticVideo:
     """Simulate ``scenario`` with ``truth`` (glue_strength, evaporation_rate, optionally onset and
     muscle_gain), render it (mouth ``mouth_px`` wide) and extract its curves with :mod:`analysis`
@@ -66,7 +67,7 @@ def synthetic_video(
         extra["onset"] = truth["onset"]
     if "muscle_gain" in truth:
         extra["muscle_gain"] = truth["muscle_gain"]
-    scene, _ = scenario_scene(scenario, mesh, fps=fps, dtype=dtype, dt_max=dt_max, hard=False, **overrides, **extra)
+    scene = fit_scene(scenario, mesh, fps=fps, dtype=dtype, dt_max=dt_max, rise=rise, **overrides, **extra)
     traj = simulate(scene, duration)
     positions = np.asarray(traj.nodes)[None] + np.asarray(traj.u)
     damage = np.asarray(traj.damage)

@@ -6,6 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from analysis.segment import CANONICAL_WIDTH
+
 from ._errors import FitError
 
 __all__ = ["Target", "FITTED_METRICS"]
@@ -23,12 +25,15 @@ class Target:
         values: (3, T) largest-opening area (/W²), width (/W) and height (/W) per frame.
         count: (T,) number of openings (reported, not fitted).
         source: where the curves came from (a path or a description).
+        work_width: the mouth width (px) in the images the analysis measured (its work scale, see
+            :mod:`analysis.segment`); the fit's measurement model works in these pixels.
     """
 
     t: np.ndarray
     values: np.ndarray
     count: np.ndarray
     source: str = ""
+    work_width: float = float(CANONICAL_WIDTH)
 
     @staticmethod
     def from_curves(curves, source: str = "") -> "Target":
@@ -46,7 +51,19 @@ class Target:
                 f"{source or 'the video'}: no mouth opening was detected in any frame, so there is nothing to fit "
                 "(check the box with 'jaxlips extract --overlay', or the threshold)"
             )
-        return Target(t=t - t[0], values=values, count=count, source=source)
+        return Target(t=t - t[0], values=values, count=count, source=source, work_width=_work_width(curves))
+
+    def window(self, start: float = 0.0, duration: float | None = None) -> "Target":
+        """The frames with ``start ≤ t ≤ start + duration``, times shifted to start at 0."""
+        end = np.inf if duration is None else start + duration
+        keep = (self.t >= start - 1e-9) & (self.t <= end + 1e-9)
+        if keep.sum() < 3:
+            raise FitError(f"{self.source or 'curves'}: fewer than 3 frames in the window [{start:g}, {end:g}] s")
+        t = self.t[keep]
+        values, count = self.values[:, keep], self.count[keep]
+        if not np.any(count > 0) or values[0].max() <= 0:
+            raise FitError(f"{self.source or 'curves'}: no mouth opening in the window [{start:g}, {end:g}] s")
+        return Target(t=t - t[0], values=values, count=count, source=self.source, work_width=self.work_width)
 
     @property
     def duration(self) -> float:
@@ -55,3 +72,16 @@ class Target:
     def scales(self) -> np.ndarray:
         """(3,) a natural scale per metric (its largest value), used to weight the residuals."""
         return np.maximum(self.values.max(axis=1), 1e-6)
+
+
+def _work_width(curves) -> float:
+    """The analysis' work width (px) of ``curves``: from its info, else from the box width by the rule
+    of :mod:`analysis.segment`, else the canonical 200 px."""
+    info = getattr(curves, "info", None) or {}
+    if info.get("work_width"):
+        return float(info["work_width"])
+    w = float(getattr(curves, "mouth_width_px", float("nan")))
+    if np.isfinite(w) and w > 0:
+        k = max(1, int(w // CANONICAL_WIDTH))
+        return float(int(w) // k)
+    return float(CANONICAL_WIDTH)

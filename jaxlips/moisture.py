@@ -11,9 +11,18 @@ critical moisture): it differs from the exact ramp by less than ``w · 2⁻⁽�
 paper's M = 100), and ``hard=True`` (or ``w = 0``) gives the exact ``max(M₀ − φ t, 0)``.
 
 Stickiness (our choice; the paper only says drying concentrates the saliva until a critical
-moisture, then the lips dry out): ``s(M) = (M/M_c) · exp(1 − M/M_c)``, which peaks at exactly 1 at
-``M = M_c``, falls smoothly to 0 as M → 0 (dry lips are not sticky) and decays slowly when the lips
-are wetter than critical. With the paper's defaults (M₀ = M_c = 100, φ = 0) s ≡ 1.
+moisture, then the lips dry out): with r = M/M_c,
+
+    s = r                 for r ≤ 1 (drier than critical: stickiness falls linearly to 0 as M → 0),
+    s = r · exp(1 − r)    for r > 1 (wetter than critical: diluted saliva, slowly less sticky),
+
+which peaks at exactly 1 at ``M = M_c``. The peak is a kink: stickiness starts to fall at once when
+moisture drops below critical, so with the paper's M₀ = M_c an evaporation rate φ changes the
+breaking threshold at first order, ∂s/∂φ = −t/M_c, and can be told apart from the glue strength by
+the timing of the breaks. (A peak with zero slope, e.g. r·exp(1 − r) on both sides, makes the effect of
+φ second order in t and φ practically unidentifiable from a mouth that opens within a second.) The
+kink is met only at t = 0 (M(0) = M₀ = M_c) or at φ = 0 exactly; fits work with log φ. With the
+paper's defaults (M₀ = M_c = 100, φ = 0) s ≡ 1.
 """
 
 from __future__ import annotations
@@ -76,6 +85,8 @@ def moisture_at(m: Moisture, t: ArrayLike, *, hard: bool = False) -> Array:
 
 
 def stickiness(moisture: ArrayLike, critical: ArrayLike) -> Array:
-    """s(M) = (M/M_c) exp(1 − M/M_c): 1 at M_c, 0 at M = 0."""
+    """s(M) = M/M_c below M_c, (M/M_c) exp(1 − M/M_c) above: 1 at M_c, 0 at M = 0 (module doc)."""
     r = jnp.asarray(moisture) / critical
-    return r * jnp.exp(1.0 - r)
+    wet = r > 1.0
+    r_wet = jnp.where(wet, r, 1.0)  # double-where: no stray gradient from the unused branch
+    return jnp.where(wet, r_wet * jnp.exp(1.0 - r_wet), r)

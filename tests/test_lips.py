@@ -73,7 +73,10 @@ def test_moisture_exact_in_hard_limit_and_smooth_close():
     assert np.abs(soft - exact).max() < 1.0 * np.log(2) + 1e-12  # w ln 2 at the kink, w = 1
     assert np.abs(soft - exact)[np.asarray(t) < 0.3].max() < 1e-9
     s = np.asarray(stickiness(jnp.array([0.0, 50.0, 100.0, 150.0]), 100.0))
-    assert s[0] == 0 and s[2] == pytest.approx(1.0) and s[1] < 1 and s[3] < 1
+    np.testing.assert_allclose(s, [0.0, 0.5, 1.0, 1.5 * np.exp(-0.5)], rtol=1e-12)
+    # first-order effect of drying just below critical (the evaporation rate is identifiable)
+    ds = jax.grad(lambda m: stickiness(m, 100.0))(jnp.asarray(99.0))
+    assert float(ds) == pytest.approx(0.01)
 
 
 def test_damage_is_irreversible_and_hard_limit_is_a_switch():
@@ -199,11 +202,15 @@ def test_hard_run_moisture_is_exact(coarse):
 
 def test_jvp_matches_central_differences(coarse):
     """Through the break (the centre opens at frame ~8, the zipper runs to frame ~12), smooth damage
-    at the default temperature."""
+    at the default temperature. The gaps are steep in the parameters (a column on the edge of
+    breaking), so central differences settle only for small steps: the error must shrink from the
+    larger to the smaller step and be <= 1e-4 relative there (measured, glue: 3e-2 at 1e-5, 3e-3 at
+    1e-6, 3e-6 at 1e-7)."""
     base, _ = scenario_scene("single", coarse, evaporation_rate=100.0, hard=False, dtype=jnp.float64)
     frames = np.array((8, 10, 12))
     n = int(frames.max()) + 1
 
+    @jax.jit
     def measure(glue_scale, phi, lam_max):
         s = base.with_params(glue_scale=glue_scale, evaporation_rate=phi, lambda_max=lam_max)
         gap = simulate(s, n_frames=n).gap
@@ -212,17 +219,19 @@ def test_jvp_matches_central_differences(coarse):
     p0 = (jnp.asarray(1.0), jnp.asarray(100.0), jnp.asarray(float(base.lambda_max)))
     f0 = np.asarray(measure(*p0))
     assert np.all(np.abs(f0) > 0)
-    steps = (1e-6, 1e-4, 1e-6)
-    for k, h in enumerate(steps):
+    steps = ((1e-6, 1e-7), (1e-3, 1e-4), (1e-6, 1e-7))
+    for k, hs in enumerate(steps):
         tangent = tuple(jnp.asarray(1.0 if i == k else 0.0) for i in range(3))
         _, jv = jax.jvp(measure, p0, tangent)
-        up = tuple(p + (h if i == k else 0.0) for i, p in enumerate(p0))
-        dn = tuple(p - (h if i == k else 0.0) for i, p in enumerate(p0))
-        fd = (np.asarray(measure(*up)) - np.asarray(measure(*dn))) / (2 * h)
         jv = np.asarray(jv)
-        assert np.linalg.norm(fd) > 0
-        rel = np.linalg.norm(jv - fd) / np.linalg.norm(fd)
-        assert rel <= 1e-4, (k, jv, fd, rel)
+        rels = []
+        for h in hs:
+            up = tuple(p + (h if i == k else 0.0) for i, p in enumerate(p0))
+            dn = tuple(p - (h if i == k else 0.0) for i, p in enumerate(p0))
+            fd = (np.asarray(measure(*up)) - np.asarray(measure(*dn))) / (2 * h)
+            assert np.linalg.norm(fd) > 0
+            rels.append(np.linalg.norm(jv - fd) / np.linalg.norm(fd))
+        assert rels[-1] <= 1e-4 and rels[-1] <= rels[0], (k, jv, rels)
 
 
 # ---------------------------------------------------------------- CLI
