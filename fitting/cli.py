@@ -1,7 +1,13 @@
 """``jaxlips fit``: fit glue strength and evaporation rate to a video (or its curves CSV).
 
-With no input it runs the built-in demo: render a synthetic mouth with known parameters, extract its
-curves with OpenCV, fit from a start 2× off and print recovered vs true values.
+With no input it runs the built-in demo: render a synthetic mouth with known parameters (60 fps,
+coarse mesh), extract its curves with OpenCV, fit from a start 2× off and print recovered vs true
+values. The synthetic video starts when the muscles do, so the demo fits the onset only if asked
+(``--fit glue_strength,evaporation_rate,muscle_gain,onset``); on a real video the onset is fitted.
+
+Outputs (``--out DIR``): params.json, curves.csv, fit.png (and fitted.mp4 with ``--video``). They are
+written to a temporary folder beside DIR and moved in only when everything succeeded, so a failed or
+interrupted run leaves no half-written results.
 """
 
 from __future__ import annotations
@@ -31,12 +37,19 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--scenario", choices=("single", "double"), default="single",
                    help="glue pattern: uniform ('single') or with a central sticky patch ('double')")
     p.add_argument("--resolution", choices=("coarse", "medium", "paper"), default="coarse", help="mouth mesh")
-    p.add_argument("--fit", default="glue_strength,evaporation_rate,onset,muscle_gain",
-                   help="comma-separated parameters to fit (default: the two physical ones and the onset and "
-                        "muscle gain nuisances)")
+    p.add_argument("--fit", default=None,
+                   help="comma-separated parameters to fit (default: glue_strength,evaporation_rate,onset,muscle_gain; "
+                        "the synthetic demo: glue_strength,evaporation_rate,muscle_gain)")
     p.add_argument("--start", default="", help="start values, e.g. glue_strength=0.1,evaporation_rate=20")
     p.add_argument("--max-steps", type=int, default=30, help="Levenberg-Marquardt iterations at most")
-    p.add_argument("--duration", type=float, default=None, help="use only the first S seconds of the curves")
+    p.add_argument("--from", dest="window_start", type=float, default=0.0,
+                   help="start of the fitted window (s in the video): the mouth should be at rest there")
+    p.add_argument("--duration", type=float, default=None, help="length of the fitted window (s; default: to the end)")
+    p.add_argument("--rise", type=float, default=None, help="muscle activation ramp (s; default 1.0)")
+    p.add_argument("--dt-max", type=float, default=None,
+                   help="largest time step (s; default the paper's 1e-5, the synthetic demo on the coarse mesh 2e-5: "
+                        "its critical step is 2.17e-5)")
+    p.add_argument("--no-search", action="store_true", help="start LM at the start values (no grid search first)")
     p.add_argument("--out", type=Path, default=None, help="output folder for params.json, curves.csv, fit.png")
     p.add_argument("--video", action="store_true", help="also render the fitted mouth to DIR/fitted.mp4")
     p.add_argument("--no-nonsticky", action="store_true", help="skip the comparison fit of the non-sticky model")
@@ -70,12 +83,11 @@ def run_fit(args: argparse.Namespace) -> int:
     from analysis import extract, read_csv
     from jaxlips.mesh import mouth_mesh
     from jaxlips.render import Camera, natural_box, render_frames, write_video
-    from jaxlips.scenarios import scenario_scene
     from jaxlips.scene import simulate
 
     from ._errors import FitError
     from .fit import fit
-    from .objective import make_problem
+    from .objective import OPENING_RISE, fit_scene, make_problem
     from .plots import plot_fit
     from .synthetic import TRUE_PARAMETERS, synthetic_video
     from .target import Target
@@ -83,16 +95,21 @@ def run_fit(args: argparse.Namespace) -> int:
     if args.out is not None:
         if args.out.exists() and not args.out.is_dir():
             raise FitError(f"--out {args.out} exists and is not a folder")
-    names = tuple(n.strip() for n in args.fit.split(",") if n.strip())
     start = _parse_start(args.start)
+    rise = OPENING_RISE if args.rise is None else float(args.rise)
+    if args.dt_max is None:
+        args.dt_max = 2e-5 if (args.input is None and args.resolution == "coarse") else 1e-5
+    if not 0 < args.dt_max <= 1e-4:
+        raise FitError(f"--dt-max must be in (0, 1e-4] s, got {args.dt_max}")
     dtype = jnp.dtype(args.dtype)
     truth = None
     t0 = time.perf_counter()
     if args.input is None:
         print("no input: the built-in demo (a synthetic mouth with known parameters)", file=sys.stderr)
         mesh = mouth_mesh(args.resolution)
-        sv = synthetic_video(scenario=args.scenario, resolution=mesh, dtype=dtype)
+        sv = synthetic_video(scenario=args.scenario, resolution=mesh, dtype=dtype, dt_max=args.dt_max, rise=rise)
         target, fps, truth = sv.target, sv.fps, sv.truth
+        default_names = "glue_strength,evaporation_rate,muscle_gain"
         for n, v in truth.items():
             start.setdefault(n, 2.0 * v)
         print(f"  rendered {len(target.t)} frames at {fps:g} fps, mouth box {sv.box}; true "
@@ -111,22 +128,25 @@ def run_fit(args: argparse.Namespace) -> int:
         dts = np.diff(target.t)
         fps = float(np.clip(round(1.0 / np.median(dts)), 10, 120))
         mesh = mouth_mesh(args.resolution)
-    if args.duration is not None:
-        keep = target.t <= args.duration + 1e-9
-        target = Target(t=target.t[keep], values=target.values[:, keep], count=target.count[keep], source=target.source)
-    scene, _ = scenario_scene(args.scenario, mesh, fps=fps, dtype=dtype, hard=False)
+        default_names = "glue_strength,evaporation_rate,onset,muscle_gain"
+    names = tuple(n.strip() for n in (args.fit or default_names).split(",") if n.strip())
+    if args.window_start or args.duration is not None:
+        target = target.window(args.window_start, args.duration)
+    scene = fit_scene(args.scenario, mesh, fps=fps, dtype=dtype, rise=rise, dt_max=args.dt_max)
     problem = make_problem(scene, mesh, target, names)
     print(f"fitting {', '.join(names)} on {len(target.t)} frames ({mesh.num_elements} elements, {fps:g} fps)",
           file=sys.stderr)
-    result = fit(problem, start or None, max_steps=args.max_steps)
+    result = fit(problem, start or None, max_steps=args.max_steps, search=not args.no_search)
     print(result.summary())
     nonsticky_curves = None
     extra = {}
     if not args.no_nonsticky:
-        ns_scene, _ = scenario_scene("nonsticky", mesh, fps=fps, dtype=dtype, hard=False)
+        ns_scene = fit_scene("nonsticky", mesh, fps=fps, dtype=dtype, rise=rise, dt_max=args.dt_max)
         ns_names = tuple(n for n in names if n in ("onset", "muscle_gain")) or ("muscle_gain",)
         print("comparison: the best non-sticky fit (" + ", ".join(ns_names) + ")", file=sys.stderr)
-        ns = fit(make_problem(ns_scene, mesh, target, ns_names), max_steps=args.max_steps, progress=False)
+        ns_start = {n: result.values[n] for n in ns_names if n in result.values}
+        ns = fit(make_problem(ns_scene, mesh, target, ns_names), ns_start or None, max_steps=args.max_steps,
+                 progress=False, search=False)
         nonsticky_curves = ns.fitted
         l2s, l2n = result.l2(), ns.l2()
         extra["nonsticky"] = {"values": ns.values, "l2": l2n, "converged": ns.converged}
@@ -147,17 +167,42 @@ def run_fit(args: argparse.Namespace) -> int:
     if not result.converged:
         print(f"warning: the fit did not converge ({result.message})", file=sys.stderr)
     if args.out is not None:
-        args.out.mkdir(parents=True, exist_ok=True)
-        if args.video:
-            from .objective import scene_at, to_theta
+        _write_outputs(args, result, problem, mesh, fps, nonsticky_curves)
+    return 0 if result.converged else 1
 
+
+def _write_outputs(args, result, problem, mesh, fps, nonsticky_curves) -> None:
+    """Write DIR/params.json, curves.csv, fit.png (+ fitted.mp4) all or nothing: into a temporary
+    folder beside DIR, moved into DIR only when every file is complete."""
+    import shutil
+    import tempfile
+
+    import numpy as np
+
+    from jaxlips.render import render_frames, write_video
+    from jaxlips.scene import simulate
+
+    from .objective import scene_at, to_theta
+    from .plots import plot_fit
+
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
+    try:
+        names = ["params.json", "curves.csv", "fit.png"]
+        if args.video:
             fitted_scene = scene_at(problem, to_theta(problem, result.values))
             traj = simulate(fitted_scene, n_frames=problem.n_frames)
-            pos = np.asarray(traj.nodes)[None] + np.asarray(traj.u)
-            write_video(args.out / "fitted.mp4", render_frames(mesh, pos, np.asarray(traj.damage)), fps)
-        result.write_csv(args.out / "curves.csv", nonsticky=nonsticky_curves)
-        plot_fit(result, args.out / "fit.png", nonsticky=nonsticky_curves, title=target.source)
-        result.write_json(args.out / "params.json")  # last: its presence means the run completed
-        print(f"wrote {args.out}/params.json, curves.csv, fit.png" + (", fitted.mp4" if args.video else ""),
-              file=sys.stderr)
-    return 0 if result.converged else 1
+            pos = np.concatenate([np.asarray(traj.nodes)[None], np.asarray(traj.nodes)[None] + np.asarray(traj.u)])
+            dam = np.concatenate([np.asarray(fitted_scene.initial_damage)[None], np.asarray(traj.damage)])
+            write_video(tmp / "fitted.mp4", render_frames(mesh, pos, dam), fps)
+            names.append("fitted.mp4")
+        result.write_csv(tmp / "curves.csv", nonsticky=nonsticky_curves)
+        plot_fit(result, tmp / "fit.png", nonsticky=nonsticky_curves, title=result.extra.get("source", ""))
+        result.write_json(tmp / "params.json")
+        out.mkdir(parents=True, exist_ok=True)
+        for n in names:
+            (tmp / n).replace(out / n)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    print(f"wrote {out}/" + ", ".join(names), file=sys.stderr)

@@ -7,6 +7,7 @@ import time
 from collections.abc import Callable
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
@@ -24,11 +25,13 @@ from .objective import (
 )
 from .result import FitResult
 
-__all__ = ["fit", "covariance", "search_start", "SEARCH_FACTORS", "SEARCHED"]
+__all__ = ["fit", "covariance", "search_start", "SEARCH_LEVELS", "SEARCHED"]
 
-#: Factors of the start value tried for each searched parameter before Levenberg–Marquardt (a log
-#: grid from 0.4x to 2.5x; see :func:`search_start`).
-SEARCH_FACTORS = (0.4, 0.63, 1.0, 1.58, 2.5)
+#: Factors tried for each searched parameter before Levenberg–Marquardt: a coarse log grid around the
+#: start (0.4x to 2.5x), then a finer one around the coarse grid's best point (see :func:`search_start`).
+SEARCH_LEVELS = ((0.4, 0.63, 1.0, 1.58, 2.5), (0.8, 1.0, 1.26))
+#: How much looser the termination test is on the residuals (RMS) than on θ (see :func:`fit`).
+F_TOLERANCE_FACTOR = 10.0
 #: The parameters the start search varies (the physical ones; nuisances stay at their start).
 SEARCHED = ("glue_strength", "evaporation_rate")
 
@@ -41,28 +44,38 @@ def covariance(jac: np.ndarray, res: np.ndarray) -> np.ndarray:
     return s2 * np.linalg.pinv(jac.T @ jac)
 
 
-def search_start(problem: FitProblem, theta0, factors=SEARCH_FACTORS, searched=SEARCHED):
-    """The best point of a log grid around θ0: each searched parameter times each of ``factors``
-    (the others at θ0). The loss of a sticky mouth is not convex in the glue strength and the
-    evaporation rate far from the optimum — a wrong pair opens the lips in other frames, and the
-    zipper's stages (columns breaking in bursts) give the loss plateaus and local minima — so LM
-    starts from the grid's best point. Returns (θ, loss at θ, number of simulations).
+def search_start(problem: FitProblem, theta0, levels=SEARCH_LEVELS, searched=SEARCHED):
+    """The best point of nested log grids around θ0: at each level, each searched parameter times
+    each factor of the level (all combinations; the others as they are), centred on the best point so
+    far. Why: the loss of a sticky mouth is V-shaped around the optimum and not convex far from it —
+    a wrong glue/evaporation pair opens the lips in other frames and the zipper's stages (columns
+    breaking in bursts) give it plateaus and local minima; measured on the synthetic target (60 fps),
+    the loss along the glue strength is monotone within ±30 % of the optimum, so LM is started from
+    a point of the finer grid (steps of 26 %). The grid points of one level run as one batched
+    simulation. Returns (θ, loss at θ, number of simulations).
     """
     idx = [i for i, n in enumerate(problem.names) if n in searched and PARAMETERS[n].log]
-    if not idx or len(factors) < 2:
+    if not idx or not levels:
         return theta0, None, 0
-    logs = np.log(np.asarray(factors, dtype=np.float64))
-    grids = np.meshgrid(*([logs] * len(idx)), indexing="ij")
-    pts = np.repeat(np.asarray(theta0, dtype=np.float64)[None], grids[0].size, axis=0)
-    for g, i in zip(grids, idx):
-        pts[:, i] += g.ravel()
-    pts = jnp.asarray(pts, theta0.dtype)
     loss = lambda th: 0.5 * jnp.sum(residuals(th, problem) ** 2)  # noqa: E731
-    batch = jax.vmap(loss) if problem.tangents == "vmap" else (lambda p: jax.lax.map(loss, p))
-    losses = np.asarray(jax.jit(batch)(pts))
-    losses = np.where(np.isfinite(losses), losses, np.inf)
-    best = int(np.argmin(losses))
-    return pts[best], float(losses[best]), int(len(pts))
+    batch = jax.jit(jax.vmap(loss) if problem.tangents == "vmap" else (lambda p: jax.lax.map(loss, p)))
+    best = np.asarray(theta0, dtype=np.float64)
+    best_loss, n_sims = None, 0
+    for factors in levels:
+        logs = np.log(np.asarray(factors, dtype=np.float64))
+        grids = np.meshgrid(*([logs] * len(idx)), indexing="ij")
+        pts = np.repeat(best[None], grids[0].size, axis=0)
+        for g, i in zip(grids, idx):
+            pts[:, i] += g.ravel()
+        if best_loss is not None:  # the centre is known already
+            pts = pts[np.any(np.abs(pts - best[None]) > 1e-12, axis=1)]
+        losses = np.asarray(batch(jnp.asarray(pts, theta0.dtype)), dtype=np.float64)
+        losses = np.where(np.isfinite(losses), losses, np.inf)
+        n_sims += len(pts)
+        k = int(np.argmin(losses))
+        if best_loss is None or losses[k] < best_loss:
+            best, best_loss = pts[k], float(losses[k])
+    return jnp.asarray(best, theta0.dtype), best_loss, n_sims
 
 
 def _interp_curves(problem: FitProblem, theta) -> np.ndarray:
@@ -75,15 +88,20 @@ def fit(
     start: dict[str, float] | None = None,
     *,
     max_steps: int = 30,
-    rtol: float = 1e-4,
-    atol: float = 1e-4,
+    rtol: float = 1e-3,
+    atol: float = 1e-3,
     progress: bool | Callable[[dict], None] = True,
     search: bool = True,
 ) -> FitResult:
     """Fit ``problem.names`` by Levenberg–Marquardt; ``start`` defaults to the scene's values.
 
+    ``rtol``/``atol``: optimistix's termination test on θ (log values) and the loss. 1e-3 is ~0.1–0.4 %
+    on a parameter, far below its standard error; tighter tolerances chase the float32 noise floor of
+    the loss (measured on the synthetic demo: ±1 % of the final loss between neighbouring θ), which
+    makes LM reject step after step without terminating.
+
     ``search``: first pick the best point of a log grid around the start (:func:`search_start`;
-    the glue strength and evaporation rate, 0.4x to 2.5x), then run LM from there.
+    the glue strength and evaporation rate, 0.4x to 2.5x, then 0.8x to 1.26x), then run LM from there.
 
     Progress: one line per iteration on stderr (loss, step size, parameters), or a callable given
     each iteration's dict. A fit that does not converge within ``max_steps`` is returned with
@@ -92,6 +110,8 @@ def fit(
     """
     start = dict(current_values(problem) if start is None else start)
     theta0 = to_theta(problem, start)
+    if jax.config.jax_enable_x64:  # optimistix builds its damping terms in the default float type
+        theta0 = theta0.astype(jnp.float64)
     counts = {"res": 0, "jac": 0}
     history: list[dict] = []
 
@@ -116,7 +136,19 @@ def fit(
         jax.debug.callback(report, kw["num_steps"][1], kw["loss_this_step"][1], kw["step_size"][1], kw["y"][1])
 
     fn = residual_function(on_residual=on_res, on_jacobian=on_jac)
-    solver = optx.LevenbergMarquardt(rtol=rtol, atol=atol, verbose=verbose)
+    n_par = len(problem.names)
+
+    def norm(x):
+        # optimistix's termination test uses one norm for the change of θ and of the residuals; the
+        # residuals are steep in θ on the frames where a zipper stage starts (a 1e-4 change of log
+        # glue moves them by ~1e-2), so the max norm never lets a float32 fit stop. θ: max norm;
+        # residuals: RMS over frames, with a 10x looser tolerance (an average change below ~1 % of
+        # the metric scales).
+        if x.size == n_par:
+            return optx.max_norm(x)
+        return optx.rms_norm(x) / F_TOLERANCE_FACTOR
+
+    solver = optx.LevenbergMarquardt(rtol=rtol, atol=atol, norm=norm, verbose=verbose)
     t0 = time.perf_counter()
     start_res = np.asarray(jax.jit(residuals)(theta0, problem))
     if not np.all(np.isfinite(start_res)):
@@ -179,6 +211,6 @@ def fit(
 def _message(sol) -> str:
     if sol.result == optx.RESULTS.successful:
         return "successful"
-    if sol.result == optx.RESULTS.max_steps_reached:
+    if sol.result == optx.RESULTS.nonlinear_max_steps_reached:
         return "maximum number of steps reached"
     return "failed: " + str(sol.result).strip().splitlines()[-1][:200]

@@ -12,7 +12,7 @@ muscle gain) as their logarithm, the onset time as itself. Nuisance parameters, 
   once).
 
 Measurement model: the analysis sees an opening slightly smaller than the soft metrics' geometric
-gap — about a pixel of its work image (``Target.work_width``) in height and ~2.7 px in width
+gap — about a pixel of its work image (``Target.work_width``) in height and in width
 (thresholded, median-blurred edges; ``benchmarks/calibrate_soft_metrics.py`` measures it on hard
 renders: :data:`MEASUREMENT_INSET_PX`). The simulated curves are passed through
 ``x ↦ x − d (1 − exp(−x/d))`` with d the inset in metric units (≈ x − d for openings larger than d,
@@ -115,9 +115,9 @@ VMAP_MAX_ELEMENTS = 1500
 
 #: What the analysis loses of an opening, in pixels of its work image (area: per unit of opening
 #: width), measured by ``benchmarks/calibrate_soft_metrics.py`` over 98 frames of smooth renders
-#: (coarse mesh, 240 and 480 px mouths, single/double/non-sticky): medians (quartiles) area
-#: −1.00 (−1.07/−0.90) px, width −2.66 (−4.61/−1.52) px, height −0.95 (−1.39/−0.69) px.
-MEASUREMENT_INSET_PX = {"area": 1.00, "width": 2.66, "height": 0.95}
+#: (coarse mesh, 240 and 480 px mouths, single/double/non-sticky, h_vis = 0.5 mm): medians
+#: (quartiles) area −0.99 (−1.05/−0.89) px, width −0.88 (−2.17/−0.09) px, height −0.95 (−1.39/−0.69) px.
+MEASUREMENT_INSET_PX = {"area": 0.99, "width": 0.88, "height": 0.95}
 
 
 def measured(curves: Array, work_width: float) -> Array:
@@ -281,7 +281,8 @@ def residuals(theta: Array, problem: FitProblem) -> Array:
     """The (3T,) weighted residual vector at θ (see the module docstring)."""
     times, curves = simulated_curves(problem, theta)
     sim = jax.vmap(lambda c: jnp.interp(problem.t, times, c))(curves)  # (3, T)
-    return ((sim - problem.target) * problem.scale[:, None]).reshape(-1)
+    # in θ's dtype: a float32 problem stays float32 when x64 is on (optimistix needs one structure)
+    return ((sim - problem.target) * problem.scale[:, None]).reshape(-1).astype(theta.dtype)
 
 
 def residual_function(

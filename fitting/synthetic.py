@@ -47,7 +47,7 @@ def synthetic_video(
     resolution="coarse",
     truth: dict[str, float] | None = None,
     duration: float = 0.8,
-    fps: float = 30.0,
+    fps: float = 60.0,
     mouth_px: int = 240,
     video: str | os.PathLike | None = None,
     dtype=jnp.float32,

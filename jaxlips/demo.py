@@ -1,12 +1,18 @@
 """``jaxlips demo``: the built-in default job (the README's main command).
 
-For now: run NiftySim's own example model (``cubehex10``) from the shared reference data with the
-TLED solver and print how far the result is from NiftySim's.
+Runs the fit demo (``jaxlips fit`` with no input): simulate a sticky mouth with known glue strength
+and evaporation rate on the coarse mesh, hard-render it to frames, extract its opening curves with
+the OpenCV pipeline, fit the parameters from a start 2x off and print recovered vs true values; the
+results go to ``--out`` (default ``jaxlips-demo/``: params.json, curves.csv, fit.png).
+
+``--niftysim MODEL`` instead runs one of NiftySim's reference models from the shared data with the
+TLED solver and prints how far the result is from NiftySim's.
 """
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from .errors import JaxlipsError
 from .shared_data import shared_path
@@ -17,18 +23,27 @@ _MODELS = ("cubehex10", "block_compress", "single_hex_uniaxial", "single_hex_gui
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    p = sub.add_parser("demo", help="run the built-in default job", description=__doc__)
-    p.add_argument("--model", choices=_MODELS, default="cubehex10", help="which NiftySim reference model to run")
+    p = sub.add_parser("demo", help="run the built-in default job (the fit demo)", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", type=Path, default=Path("jaxlips-demo"), help="output folder of the fit demo")
+    p.add_argument("--niftysim", choices=_MODELS, default=None, help="run a NiftySim reference model instead")
     p.set_defaults(func=run_demo)
     return p
 
 
 def run_demo(args: argparse.Namespace) -> int:
+    if args.niftysim is None:
+        from fitting.cli import add_parser as add_fit
+
+        parser = argparse.ArgumentParser(prog="jaxlips")
+        add_fit(parser.add_subparsers(dest="command"))
+        fit_args = parser.parse_args(["fit", "--out", str(args.out)])
+        return fit_args.func(fit_args)
     from .io.niftysim_command import run_niftysim
 
     ref = shared_path("reference", "niftysim")
-    model = ref / "models" / f"{args.model}.xml"
-    u_ref = ref / "outputs" / f"{args.model}_U_final.txt"
+    model = ref / "models" / f"{args.niftysim}.xml"
+    u_ref = ref / "outputs" / f"{args.niftysim}_U_final.txt"
     if not model.exists() or not u_ref.exists():
         raise JaxlipsError(f"the NiftySim reference data is not at {ref} (set $JAXLIPS_SHARED)")
     ns = argparse.Namespace(model=model, out=None, dtype="float64", compare=u_ref, assembly="scatter")

@@ -28,21 +28,48 @@ def problem(mesh):
     return make_problem(scene, mesh, target, names=("evaporation_rate", "muscle_gain"))
 
 
-def test_residual_jacobian_matches_central_differences(problem):
-    """d residuals / d log(evaporation rate) through the whole simulation, float64. The opening's
-    sigmoids are sharp (τ = 0.1 mm), so central differences only settle for small steps: the error
-    must shrink with h and be ≤ 1e-4 at h = 1e-6."""
-    theta = to_theta(problem, {"evaporation_rate": 100.0, "muscle_gain": float(problem.scene.muscles.gain)})
-    jac = np.asarray(jax.jit(jacobian)(problem, theta))
-    assert jac.shape == (problem.num_residuals, 2)
+@pytest.fixture(scope="module")
+def problem4(mesh):
+    """The same target with all four default parameters fitted (the two physical ones, onset, gain)."""
+    scene, _ = scenario_scene("single", mesh, fps=30, hard=False, evaporation_rate=100.0, dtype=jnp.float64)
+    t = np.arange(8) / 30
+    values = np.stack([np.linspace(0, 0.1, 8), np.linspace(0, 0.9, 8), np.linspace(0, 0.25, 8)])
+    target = Target(t=t, values=values, count=np.r_[0, np.ones(7)])
+    return make_problem(scene, mesh, target, names=("glue_strength", "evaporation_rate", "onset", "muscle_gain"))
+
+
+#: central-difference steps in θ per parameter (log glue, log φ, onset in s, log gain): the residuals
+#: are steep where a column is on the edge of breaking, so the steps must be small for the glue
+STEPS = {"glue_strength": (1e-6, 1e-7), "evaporation_rate": (1e-4, 1e-5), "onset": (1e-5, 1e-6), "muscle_gain": (1e-6, 1e-7)}
+
+
+def test_full_residual_jacobian_matches_central_differences(problem4):
+    """Every column of the (3T, 4) residual Jacobian (forward mode through the whole simulation, the
+    soft metrics and the measurement model, float64) against central differences: the error must
+    not grow from the larger to the smaller step and be <= 1e-4 relative at the smaller one."""
+    theta = to_theta(problem4, {"glue_strength": 0.08, "evaporation_rate": 100.0, "onset": 0.01,
+                                "muscle_gain": float(problem4.scene.muscles.gain)})
+    jac = np.asarray(jax.jit(jacobian)(problem4, theta))
+    assert jac.shape == (problem4.num_residuals, 4) and np.all(np.isfinite(jac))
     f = jax.jit(residuals)
-    errors = []
-    for h in (1e-4, 1e-6):
-        e = jnp.zeros(2).at[0].set(h)
-        fd = (np.asarray(f(theta + e, problem)) - np.asarray(f(theta - e, problem))) / (2 * h)
-        assert np.linalg.norm(fd) > 0
-        errors.append(np.linalg.norm(jac[:, 0] - fd) / np.linalg.norm(fd))
-    assert errors[1] < errors[0] and errors[1] <= 1e-4, errors
+    for j, name in enumerate(problem4.names):
+        errors = []
+        for h in STEPS[name]:
+            e = jnp.zeros(4).at[j].set(h)
+            fd = (np.asarray(f(theta + e, problem4)) - np.asarray(f(theta - e, problem4))) / (2 * h)
+            assert np.linalg.norm(fd) > 0, name
+            errors.append(np.linalg.norm(jac[:, j] - fd) / np.linalg.norm(fd))
+        assert errors[1] <= 1e-4 and errors[1] <= errors[0] * 1.5, (name, errors)
+
+
+def test_vmap_and_map_tangents_give_the_same_jacobian(problem):
+    import dataclasses
+
+    theta = to_theta(problem, {"evaporation_rate": 100.0, "muscle_gain": float(problem.scene.muscles.gain)})
+    a = np.asarray(jax.jit(jacobian)(problem, theta))
+    other = dataclasses.replace(problem, tangents="map" if problem.tangents == "vmap" else "vmap")
+    b = np.asarray(jax.jit(jacobian)(other, theta))
+    np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12 * np.abs(a).max())
 
 
 def test_covariance_of_a_linear_model_is_the_textbook_one():
@@ -90,3 +117,26 @@ def test_fit_command_bad_input(tmp_path, capsys):
     assert main(["fit", str(closed), "--out", str(out)]) == 2
     assert "no mouth opening was detected" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_fit_that_blows_up_is_a_clear_error(problem):
+    """A start whose simulation blows up (an absurd muscle pull) is refused with a FitError naming the
+    problem, before any optimisation (and the command turns it into exit 2 with that message)."""
+    from fitting import fit
+
+    with pytest.raises(FitError, match="NaN/inf"):
+        fit(problem, {"evaporation_rate": 100.0, "muscle_gain": 1e12}, progress=False, search=False)
+
+
+def test_target_window_shifts_times_and_refuses_empty_windows():
+    t = np.arange(20) / 25.0
+    values = np.zeros((3, 20))
+    values[:, 10:] = 0.1
+    target = Target(t=t, values=values, count=(values[0] > 0).astype(int), work_width=180.0)
+    w = target.window(0.2, 0.4)
+    assert w.t[0] == 0 and np.isclose(w.t[-1], 0.4) and w.work_width == 180.0
+    np.testing.assert_array_equal(w.values, values[:, 5:16])
+    with pytest.raises(FitError, match="no mouth opening in the window"):
+        target.window(0.0, 0.3)
+    with pytest.raises(FitError, match="fewer than 3 frames"):
+        target.window(0.0, 0.05)

@@ -1,0 +1,52 @@
+"""Parameter recovery through the whole chain: simulate a sticky mouth with known glue strength and
+evaporation rate → hard-render its frames → the OpenCV analysis → fit from a start 2× off.
+
+Coarse mesh, 60 fps, float32, Δt = 2e-5 s (stable on the coarse mesh: critical 2.17e-5 s; the same
+for the synthetic video and the fit). The synthetic video starts when the muscles do, so the onset is
+known; the muscle gain is fitted as the nuisance it is on a real video, from its default.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from fitting import fit, make_problem
+from fitting.objective import fit_scene
+from fitting.synthetic import TRUE_PARAMETERS, synthetic_video
+
+DT_MAX = 2e-5
+FPS = 60.0
+
+
+@pytest.fixture(scope="module")
+def synthetic():
+    return synthetic_video(fps=FPS, dtype=jnp.float32, dt_max=DT_MAX)
+
+
+def test_synthetic_video_is_a_zipper_in_stages(synthetic):
+    """The target the recovery works on: one opening that widens in steps over >= 0.2 s."""
+    c = synthetic.curves
+    w = np.asarray(c.width)
+    opened = np.flatnonzero(w > 0)
+    assert len(opened) and np.all(np.asarray(c.count)[opened] >= 1)
+    final = w[-1]
+    growing = np.flatnonzero((w > 0.1 * final) & (w < 0.95 * final))
+    assert (c.t[growing].max() - c.t[growing].min()) >= 0.2, w
+
+
+def test_recovers_glue_strength_and_evaporation_rate_within_5_percent(synthetic):
+    truth = TRUE_PARAMETERS
+    scene = fit_scene("single", synthetic.mesh, fps=FPS, dtype=jnp.float32, dt_max=DT_MAX)
+    names = ("glue_strength", "evaporation_rate", "muscle_gain")
+    problem = make_problem(scene, synthetic.mesh, synthetic.target, names=names)
+    start = {"glue_strength": 2 * truth["glue_strength"], "evaporation_rate": 2 * truth["evaporation_rate"],
+             "muscle_gain": float(scene.muscles.gain)}
+    result = fit(problem, start, max_steps=20, progress=False)
+    assert result.converged, result.summary()
+    assert result.loss < 0.01 * result.start_loss, result.summary()
+    for name in ("glue_strength", "evaporation_rate"):
+        rel = result.values[name] / truth[name] - 1
+        assert abs(rel) <= 0.05, (name, rel, result.summary())
+        assert np.isfinite(result.stderr[name]) and result.stderr[name] > 0
