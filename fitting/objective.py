@@ -225,6 +225,8 @@ def to_theta(problem: FitProblem, values: dict[str, float]) -> Array:
         if n not in values:
             raise FitError(f"no start value for {n}")
         v = float(values[n])
+        if not math.isfinite(v):
+            raise FitError(f"the start value of {n} must be finite, got {v}")
         if PARAMETERS[n].log:
             if not v > 0:
                 raise FitError(f"{n} must be positive to be fitted in log space, got {v}")
