@@ -1,0 +1,68 @@
+"""The real-clip fit, run through ``notebooks/fit_real_video.ipynb``.
+
+The notebook is executed top to bottom (nbclient, the ``python3`` kernel of this interpreter) in a
+temporary folder, with ``JAXLIPS_NOTEBOOK_RESULTS`` pointing at a JSON file that its last cell writes.
+The checks are the issue's real-clip test: the fit ran on the real clip (not the synthetic fallback),
+its values are finite, it clearly lowered the loss, and the fitted sticky mouth is closer (summed L2
+over area, width and height) to the video than the best non-sticky one.
+
+Without the shared data the test is skipped locally and fails under ``CI=true`` (the ``shared``
+fixture). It takes several minutes (two fits on the coarse mesh).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import nbclient
+import nbformat
+import pytest
+
+NOTEBOOK = Path(__file__).resolve().parent.parent / "notebooks" / "fit_real_video.ipynb"
+CLIP = ("data", "real", "tal", "tal80_70ms_003_cal_lips.mp4")
+CELL_TIMEOUT_S = 900
+
+
+@pytest.mark.slow
+def test_fit_real_video_notebook(shared, tmp_path, monkeypatch):
+    clip = shared(*CLIP)  # skips locally / fails under CI=true if the shared data is missing
+
+    results = tmp_path / "results.json"
+    monkeypatch.setenv("JAXLIPS_NOTEBOOK_RESULTS", str(results))
+    monkeypatch.setenv("JAXLIPS_NOTEBOOK_OUT", str(tmp_path / "out"))
+    nb = nbformat.read(NOTEBOOK, as_version=4)
+    client = nbclient.NotebookClient(
+        nb, timeout=CELL_TIMEOUT_S, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}
+    )
+    try:
+        client.execute()
+    finally:  # keep the executed notebook for a look at a failure
+        nbformat.write(nb, tmp_path / "fit_real_video.executed.ipynb")
+
+    assert results.exists(), "the notebook ran but wrote no results"
+    r = json.loads(results.read_text())
+
+    # the real clip, not the synthetic fallback
+    assert r["real_clip"] is True
+    assert Path(r["clip"]).resolve() == clip.resolve()
+    start, duration = r["window"]["start_s"], r["window"]["duration_s"]
+    assert 0 <= start and 0 < duration and r["window"]["frames"] >= 10
+
+    names = ("glue_strength", "evaporation_rate", "onset", "muscle_gain")
+    for n in names:
+        assert math.isfinite(r["values"][n]), (n, r["values"])
+        assert r["stderr"][n] is not None and math.isfinite(r["stderr"][n]), (n, r["stderr"])
+    for n in ("glue_strength", "evaporation_rate", "muscle_gain"):
+        assert r["values"][n] > 0, (n, r["values"])
+
+    # the fit clearly improved on its start
+    assert math.isfinite(r["loss"]) and math.isfinite(r["start_loss"])
+    assert r["loss"] <= 0.5 * r["start_loss"], (r["start_loss"], r["loss"])
+
+    # sticky beats non-sticky on the summed L2 distance to the video
+    sticky, nonsticky = sum(r["l2_sticky"].values()), sum(r["l2_nonsticky"].values())
+    assert all(math.isfinite(v) for v in (*r["l2_sticky"].values(), *r["l2_nonsticky"].values()))
+    assert sticky < nonsticky, (r["l2_sticky"], r["l2_nonsticky"])
+    assert r["l2_ratio_nonsticky_over_sticky"] == pytest.approx(nonsticky / sticky, rel=1e-9)
