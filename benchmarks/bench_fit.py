@@ -110,16 +110,20 @@ def main():
     ap.add_argument("--mesh", default="coarse", choices=("coarse", "medium", "paper"))
     ap.add_argument("--tangents", action="store_true")
     ap.add_argument("--no-nm", action="store_true")
+    ap.add_argument("--only", choices=("lm", "lm-no-search", "nm"), default=None, help="run one method only")
     args = ap.parse_args()
     if args.tangents:
         for res in ("coarse", "medium", "paper"):
             tangents(res)
         return
     mesh, problem, start = setup(args.mesh)
-    results = [run_lm(problem, start, search=True)]
+    results = []
+    if args.only in (None, "lm"):
+        results.append(run_lm(problem, start, search=True))
     if args.mesh == "coarse":
-        results.append(run_lm(problem, start, search=False))
-        if not args.no_nm:
+        if args.only in (None, "lm-no-search"):
+            results.append(run_lm(problem, start, search=False))
+        if args.only == "nm" or (args.only is None and not args.no_nm):
             results.append(run_nm(problem, start))
     print("SUMMARY " + json.dumps(results))
 

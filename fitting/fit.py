@@ -28,8 +28,10 @@ from .result import FitResult
 __all__ = ["fit", "covariance", "search_start", "SEARCH_LEVELS", "SEARCHED"]
 
 #: Factors tried for each searched parameter before Levenberg–Marquardt: a coarse log grid around the
-#: start (0.4x to 2.5x), then a finer one around the coarse grid's best point (see :func:`search_start`).
-SEARCH_LEVELS = ((0.4, 0.63, 1.0, 1.58, 2.5), (0.8, 1.0, 1.26))
+#: start (0.45x to 2.2x, steps of ~1.5x), then a finer one around the coarse grid's best point (steps of
+#: ~1.22x; see :func:`search_start`). No product of the factors is within 9 % of 0.5 or 2, so from a
+#: start 2x off the search does not land on the answer by construction: LM does the last ~10 %.
+SEARCH_LEVELS = ((0.45, 0.67, 1.0, 1.5, 2.2), (0.82, 1.0, 1.22))
 #: How much looser the termination test is on the residuals (RMS) than on θ (see :func:`fit`).
 F_TOLERANCE_FACTOR = 10.0
 #: The parameters the start search varies (the physical ones; nuisances stay at their start).
@@ -51,7 +53,7 @@ def search_start(problem: FitProblem, theta0, levels=SEARCH_LEVELS, searched=SEA
     a wrong glue/evaporation pair opens the lips in other frames and the zipper's stages (columns
     breaking in bursts) give it plateaus and local minima; measured on the synthetic target (60 fps),
     the loss along the glue strength is monotone within ±30 % of the optimum, so LM is started from
-    a point of the finer grid (steps of 26 %). The grid points of one level run as one batched
+    a point of the finer grid (steps of 22 %). The grid points of one level run as one batched
     simulation. Returns (θ, loss at θ, number of simulations).
     """
     idx = [i for i, n in enumerate(problem.names) if n in searched and PARAMETERS[n].log]
@@ -101,7 +103,7 @@ def fit(
     makes LM reject step after step without terminating.
 
     ``search``: first pick the best point of a log grid around the start (:func:`search_start`;
-    the glue strength and evaporation rate, 0.4x to 2.5x, then 0.8x to 1.26x), then run LM from there.
+    the glue strength and evaporation rate, 0.45x to 2.2x, then 0.82x to 1.22x), then run LM from there.
 
     Progress: one line per iteration on stderr (loss, step size, parameters), or a callable given
     each iteration's dict. A fit that does not converge within ``max_steps`` is returned with
