@@ -40,14 +40,11 @@ def problem4(mesh):
 
 #: central-difference steps in θ per parameter (log glue, log φ, onset in s, log gain): the residuals
 #: are steep where a column is on the edge of breaking, so the steps must be small for the glue
-#: (measured: glue 3e-3 → 3e-6, evaporation 5e-4 → 3e-7, gain 5e-4 → 3e-6 from the larger to the smaller)
-STEPS = {"glue_strength": (1e-6, 1e-7), "evaporation_rate": (1e-5, 1e-6), "onset": (1e-6, 1e-7), "muscle_gain": (1e-6, 1e-7)}
-
-
-#: OPEN (reported in the fitting issue's note): the onset column agrees with central differences only
-#: to ~9e-4 (1.3e-3 at h = 1e-6, 8.6e-4 at 1e-7, onset off the time-step grid), not yet diagnosed;
-#: the other three columns meet 1e-4.
-TOLERANCE = {"onset": 1e-3}
+#: (measured: glue 3e-3 → 3e-6, evaporation 5e-4 → 3e-7, gain 5e-4 → 3e-6 from the larger to the
+#: smaller). The onset moves every break in time, so the damage's running max and clip kinks are
+#: densest along it: on the simulation alone central differences give 7e-4 at h = 1e-7 and 6e-7 at
+#: 1e-8 (without saliva, 3e-8 already at 1e-6).
+STEPS = {"glue_strength": (1e-6, 1e-7), "evaporation_rate": (1e-5, 1e-6), "onset": (1e-7, 1e-8), "muscle_gain": (1e-6, 1e-7)}
 
 
 def test_full_residual_jacobian_matches_central_differences(problem4):
@@ -68,7 +65,7 @@ def test_full_residual_jacobian_matches_central_differences(problem4):
             fd = (np.asarray(f(theta + e, problem4)) - np.asarray(f(theta - e, problem4))) / (2 * h)
             assert np.linalg.norm(fd) > 0, name
             errors.append(np.linalg.norm(jac[:, j] - fd) / np.linalg.norm(fd))
-        assert errors[1] <= TOLERANCE.get(name, 1e-4) and errors[1] <= errors[0] * 1.5, (name, errors)
+        assert errors[1] <= 1e-4 and errors[1] <= errors[0] * 1.5, (name, errors)
 
 
 def test_vmap_and_map_tangents_give_the_same_jacobian(problem):
