@@ -12,6 +12,7 @@ Run by hand (needs scipy: ``.venv/bin/pip install scipy``):
     .venv/bin/python benchmarks/bench_fit.py                 # coarse: LM (with and without the start search) and NM
     .venv/bin/python benchmarks/bench_fit.py --mesh paper     # paper mesh: LM only
     .venv/bin/python benchmarks/bench_fit.py --tangents       # Jacobian cost, vmap vs lax.map, per mesh
+    .venv/bin/python benchmarks/bench_fit.py --tangents --mesh paper   # the paper mesh only
 """
 
 from __future__ import annotations
@@ -110,10 +111,10 @@ def main():
     ap.add_argument("--mesh", default="coarse", choices=("coarse", "medium", "paper"))
     ap.add_argument("--tangents", action="store_true")
     ap.add_argument("--no-nm", action="store_true")
-    ap.add_argument("--only", choices=("lm", "lm-no-search", "nm"), default=None, help="run one method only")
+    ap.add_argument("--only", choices=("lm", "lm-no-search", "nm", "nm-search"), default=None, help="run one method only")
     args = ap.parse_args()
     if args.tangents:
-        for res in ("coarse", "medium", "paper"):
+        for res in ((args.mesh,) if args.mesh != "coarse" else ("coarse", "medium", "paper")):
             tangents(res)
         return
     mesh, problem, start = setup(args.mesh)
@@ -125,6 +126,17 @@ def main():
             results.append(run_lm(problem, start, search=False))
         if args.only == "nm" or (args.only is None and not args.no_nm):
             results.append(run_nm(problem, start))
+        if args.only == "nm-search" or (args.only is None and not args.no_nm):
+            from fitting.fit import search_start
+
+            t0 = time.perf_counter()
+            th, _, n_search = search_start(problem, to_theta(problem, start))
+            ts = time.perf_counter() - t0
+            r = run_nm(problem, start, theta_start=th, label="start search + Nelder-Mead")
+            r.update(search_simulations=n_search, search_wall_s=ts, simulations_total=n_search + r["simulations"],
+                     wall_total_s=ts + r["wall_s"])
+            print(json.dumps(r), flush=True)
+            results.append(r)
     print("SUMMARY " + json.dumps(results))
 
 
