@@ -27,8 +27,8 @@ Derivatives: :func:`residual_function` wraps the residuals in a ``jax.custom_jvp
 the whole Jacobian by forward-mode ``jvp`` along each parameter direction in turn (``lax.map``), so that
 ``jax.linearize`` (optimistix's ``jac="fwd"``) stores only the small (3T × P) Jacobian rather than
 every linearisation point of the time loop: memory stays flat in the number of steps. The P tangents
-go through the simulation batched (``vmap``) on small meshes and one after the other (``lax.map``) on
-large ones (:data:`VMAP_MAX_ELEMENTS`).
+go through the simulation batched (``vmap``; ``tangents="map"`` runs them one after the other, which
+measured slower on every mouth mesh: :data:`VMAP_MAX_ELEMENTS`).
 """
 
 from __future__ import annotations
@@ -104,13 +104,12 @@ def fit_scene(scenario: str, mesh, *, fps: float, dtype=jnp.float32, rise: float
     return scene
 
 
-#: Largest model (elements) whose Jacobian tangents are batched with ``vmap``. Measured (float32,
-#: 2-core CPU): on the coarse mouth (284 elements) one forward-mode tangent run alone costs ~8x a
-#: forward run (the step is overhead-bound and the JVP doubles its operations), while vmap over 4
-#: tangents costs 6.2x a forward run in all; on the large TLED benchmark models vmap's batched
-#: gathers/scatters made it ~13x a forward run, against ~1.8x per tangent one after the other
-#: (``lax.map``). ``benchmarks/bench_fit.py`` measures both on each mouth resolution.
-VMAP_MAX_ELEMENTS = 1500
+#: Largest model (elements) whose Jacobian tangents are batched with ``vmap`` (all, as measured):
+#: ``benchmarks/bench_fit.py --tangents`` (float32, 2-core CPU, 10 frames at 60 fps, Δt 2e-5): coarse
+#: mouth (284 elements) one tangent alone ~8x a forward run, vmap over 4 tangents 6.2x in all; paper
+#: mouth (3,342 elements) vmap over 3 tangents 4.57x, lax.map one after the other 26.7x. (On the big
+#: TLED benchmark models without saliva vmap had been the slower one, 13x.)
+VMAP_MAX_ELEMENTS = 10**9
 
 
 #: What the analysis loses of an opening, in pixels of its work image (area: per unit of opening
