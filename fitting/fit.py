@@ -110,7 +110,7 @@ def fit(
     ``converged=False`` and optimistix's message (``throw=False``); one that produces NaN raises
     :class:`FitError`.
     """
-    start = dict(current_values(problem) if start is None else start)
+    start = {**current_values(problem), **(start or {})}  # missing start values: the scene's
     theta0 = to_theta(problem, start)
     if jax.config.jax_enable_x64:  # optimistix builds its damping terms in the default float type
         theta0 = theta0.astype(jnp.float64)
