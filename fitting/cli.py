@@ -20,6 +20,10 @@ from pathlib import Path
 
 __all__ = ["add_parser", "run_fit"]
 
+#: LM steps at most for the non-sticky comparison fit (the gain and onset only; measured on the demo it
+#: ran past 8 minutes with 30 steps, chasing the float32 noise floor of the loss).
+NONSTICKY_MAX_STEPS = 10
+
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = sub.add_parser(
@@ -145,8 +149,8 @@ def run_fit(args: argparse.Namespace) -> int:
         ns_names = tuple(n for n in names if n in ("onset", "muscle_gain")) or ("muscle_gain",)
         print("comparison: the best non-sticky fit (" + ", ".join(ns_names) + ")", file=sys.stderr)
         ns_start = {n: result.values[n] for n in ns_names if n in result.values}
-        ns = fit(make_problem(ns_scene, mesh, target, ns_names), ns_start or None, max_steps=args.max_steps,
-                 progress=False, search=False)
+        ns = fit(make_problem(ns_scene, mesh, target, ns_names), ns_start or None,
+                 max_steps=min(args.max_steps, NONSTICKY_MAX_STEPS), progress=False, search=False)
         nonsticky_curves = ns.fitted
         l2s, l2n = result.l2(), ns.l2()
         extra["nonsticky"] = {"values": ns.values, "l2": l2n, "converged": ns.converged}
