@@ -18,24 +18,24 @@ def mesh():
     return mouth_mesh("coarse")
 
 
-@pytest.fixture(scope="module")
-def problem(mesh):
+def _made_up_problem(mesh, names):
     """A short smooth single-opening scene against a made-up target (the gradient does not care)."""
     scene, _ = scenario_scene("single", mesh, fps=30, hard=False, evaporation_rate=100.0, dtype=jnp.float64)
     t = np.arange(8) / 30
     values = np.stack([np.linspace(0, 0.1, 8), np.linspace(0, 0.9, 8), np.linspace(0, 0.25, 8)])
     target = Target(t=t, values=values, count=np.r_[0, np.ones(7)])
-    return make_problem(scene, mesh, target, names=("evaporation_rate", "muscle_gain"))
+    return make_problem(scene, mesh, target, names=names)
+
+
+@pytest.fixture(scope="module")
+def problem(mesh):
+    return _made_up_problem(mesh, ("evaporation_rate", "muscle_gain"))
 
 
 @pytest.fixture(scope="module")
 def problem4(mesh):
-    """The same target with all four default parameters fitted (the two physical ones, onset, gain)."""
-    scene, _ = scenario_scene("single", mesh, fps=30, hard=False, evaporation_rate=100.0, dtype=jnp.float64)
-    t = np.arange(8) / 30
-    values = np.stack([np.linspace(0, 0.1, 8), np.linspace(0, 0.9, 8), np.linspace(0, 0.25, 8)])
-    target = Target(t=t, values=values, count=np.r_[0, np.ones(7)])
-    return make_problem(scene, mesh, target, names=("glue_strength", "evaporation_rate", "onset", "muscle_gain"))
+    """All four default parameters fitted (the two physical ones, onset, gain)."""
+    return _made_up_problem(mesh, ("glue_strength", "evaporation_rate", "onset", "muscle_gain"))
 
 
 #: central-difference steps in θ per parameter (log glue, log φ, onset in s, log gain): the residuals
