@@ -38,6 +38,24 @@ F_TOLERANCE_FACTOR = 10.0
 SEARCHED = ("glue_strength", "evaporation_rate")
 
 
+class LevenbergMarquardt(optx.LevenbergMarquardt):
+    """optimistix's Levenberg–Marquardt with MINPACK's step test added (its ``xtol``): the fit has
+    converged when, after a rejected step, the next trial step is itself within the tolerance on θ.
+
+    optimistix tests convergence on accepted steps only. Near the optimum of a float32 simulation
+    (or of a real video, whose loss is flat and noisy there) every step within the loss's noise floor
+    is rejected, the trust region shrinks towards zero, and the solve runs to ``max_steps`` although θ
+    can no longer move by more than the tolerance — which is what convergence on θ means.
+    """
+
+    def terminate(self, fn, y, args, options, state, tags):
+        done, result = super().terminate(fn, y, args, options, state, tags)
+        trial_step = state.y_eval - y
+        scale = self.atol + self.rtol * jnp.abs(y)
+        stalled = (state.num_steps_since_acceptance > 0) & (self.norm(trial_step / scale) < 1)
+        return done | stalled, result
+
+
 def covariance(jac: np.ndarray, res: np.ndarray) -> np.ndarray:
     """Gauss–Newton covariance s² (JᵀJ)⁺ of the parameters, s² = Σr²/(M − P)."""
     m, p = jac.shape
@@ -150,7 +168,7 @@ def fit(
             return optx.max_norm(x)
         return optx.rms_norm(x) / F_TOLERANCE_FACTOR
 
-    solver = optx.LevenbergMarquardt(rtol=rtol, atol=atol, norm=norm, verbose=verbose)
+    solver = LevenbergMarquardt(rtol=rtol, atol=atol, norm=norm, verbose=verbose)
     t0 = time.perf_counter()
     start_res = np.asarray(jax.jit(residuals)(theta0, problem))
     if not np.all(np.isfinite(start_res)):
@@ -212,6 +230,8 @@ def fit(
 
 def _message(sol) -> str:
     if sol.result == optx.RESULTS.successful:
+        if int(sol.state.num_steps_since_acceptance) > 0:
+            return "successful (the trust region shrank below the tolerance on the parameters)"
         return "successful"
     if sol.result == optx.RESULTS.nonlinear_max_steps_reached:
         return "maximum number of steps reached"

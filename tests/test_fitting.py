@@ -13,14 +13,19 @@ from jaxlips.mesh import mouth_mesh
 from jaxlips.scenarios import scenario_scene
 
 
+DT_MAX = 2e-5
+
+
 @pytest.fixture(scope="module")
 def mesh():
     return mouth_mesh("coarse")
 
 
 def _made_up_problem(mesh, names):
-    """A short smooth single-opening scene against a made-up target (the gradient does not care)."""
-    scene, _ = scenario_scene("single", mesh, fps=30, hard=False, evaporation_rate=100.0, dtype=jnp.float64)
+    """A short smooth single-opening scene against a made-up target (the gradient does not care).
+    Δt = 2e-5 s, as the fits on the coarse mesh (critical step 2.17e-5 s)."""
+    scene, _ = scenario_scene("single", mesh, fps=30, hard=False, evaporation_rate=100.0, dtype=jnp.float64,
+                              dt_max=DT_MAX)
     t = np.arange(8) / 30
     values = np.stack([np.linspace(0, 0.1, 8), np.linspace(0, 0.9, 8), np.linspace(0, 0.25, 8)])
     target = Target(t=t, values=values, count=np.r_[0, np.ones(7)])
@@ -76,6 +81,31 @@ def test_vmap_and_map_tangents_give_the_same_jacobian(problem):
     other = dataclasses.replace(problem, tangents="map" if problem.tangents == "vmap" else "vmap")
     b = np.asarray(jax.jit(jacobian)(other, theta))
     np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12 * np.abs(a).max())
+
+
+def test_levenberg_marquardt_stops_when_the_trust_region_is_below_the_tolerance():
+    """A loss with a noise floor (as a float32 simulation's, or a real video's, near its optimum):
+    every step within the noise is rejected. optimistix's LM only tests convergence on accepted
+    steps and runs out of steps; ours stops once the trial step is within the tolerance on θ, at
+    the same point."""
+    import optimistix as optx
+
+    from fitting.fit import LevenbergMarquardt
+
+    c = jnp.array([1.0, -2.0, 0.5])
+
+    def fn(th, args):
+        noise = jax.lax.stop_gradient(jnp.sin(1e7 * th) * jnp.cos(3e7 * th[::-1]))
+        return jnp.concatenate([th - c, 0.1 * noise])
+
+    def solve(solver):
+        return optx.least_squares(fn, solver, jnp.zeros(3), max_steps=15, throw=False)
+
+    plain = solve(optx.LevenbergMarquardt(rtol=1e-4, atol=1e-4))
+    ours = solve(LevenbergMarquardt(rtol=1e-4, atol=1e-4))
+    assert plain.result == optx.RESULTS.nonlinear_max_steps_reached
+    assert ours.result == optx.RESULTS.successful and int(ours.state.num_steps_since_acceptance) > 0
+    assert float(jnp.max(jnp.abs(ours.value - c))) < 1e-4
 
 
 def test_covariance_of_a_linear_model_is_the_textbook_one():
