@@ -46,6 +46,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                         "the synthetic demo: glue_strength,evaporation_rate,muscle_gain)")
     p.add_argument("--start", default="", help="start values, e.g. glue_strength=0.1,evaporation_rate=20")
     p.add_argument("--max-steps", type=int, default=30, help="Levenberg-Marquardt iterations at most")
+    p.add_argument("--tolerance", type=float, default=1e-3,
+                   help="stop when a step changes the log parameters (and the onset, in s) by less than this "
+                        "(default 1e-3; 1e-2 is enough for a real video, whose standard errors are tens of per cent)")
     p.add_argument("--from", dest="window_start", type=float, default=0.0,
                    help="start of the fitted window (s in the video): the mouth should be at rest there")
     p.add_argument("--duration", type=float, default=None, help="length of the fitted window (s; default: to the end)")
@@ -105,6 +108,10 @@ def run_fit(args: argparse.Namespace) -> int:
         args.dt_max = 2e-5 if (args.input is None and args.resolution == "coarse") else 1e-5
     if not 0 < args.dt_max <= 1e-4:
         raise FitError(f"--dt-max must be in (0, 1e-4] s, got {args.dt_max}")
+    if not (np.isfinite(args.tolerance) and args.tolerance > 0):
+        raise FitError(f"--tolerance must be a positive number, got {args.tolerance}")
+    if args.max_steps < 1:
+        raise FitError(f"--max-steps must be at least 1, got {args.max_steps}")
     dtype = jnp.dtype(args.dtype)
     truth = None
     t0 = time.perf_counter()
@@ -140,7 +147,8 @@ def run_fit(args: argparse.Namespace) -> int:
     problem = make_problem(scene, mesh, target, names)
     print(f"fitting {', '.join(names)} on {len(target.t)} frames ({mesh.num_elements} elements, {fps:g} fps)",
           file=sys.stderr)
-    result = fit(problem, start or None, max_steps=args.max_steps, search=not args.no_search)
+    tol = dict(rtol=args.tolerance, atol=args.tolerance)
+    result = fit(problem, start or None, max_steps=args.max_steps, search=not args.no_search, **tol)
     print(result.summary())
     nonsticky_curves = None
     extra = {}
@@ -150,7 +158,7 @@ def run_fit(args: argparse.Namespace) -> int:
         print("comparison: the best non-sticky fit (" + ", ".join(ns_names) + ")", file=sys.stderr)
         ns_start = {n: result.values[n] for n in ns_names if n in result.values}
         ns = fit(make_problem(ns_scene, mesh, target, ns_names), ns_start or None,
-                 max_steps=min(args.max_steps, NONSTICKY_MAX_STEPS), progress=False, search=False)
+                 max_steps=min(args.max_steps, NONSTICKY_MAX_STEPS), progress=False, search=False, **tol)
         nonsticky_curves = ns.fitted
         l2s, l2n = result.l2(), ns.l2()
         extra["nonsticky"] = {"values": ns.values, "l2": l2n, "converged": ns.converged}

@@ -11,6 +11,15 @@ jax.config.update("jax_enable_x64", True)
 
 from jaxlips.shared_data import shared_path  # noqa: E402
 
+#: Modules that take minutes (whole fits), longest first. They are run first, so that with several
+#: workers (pytest-xdist, one module per worker) the short modules fill the other workers meanwhile.
+LONG_MODULES = ("test_notebook.py", "test_fitting_recovery.py")
+
+
+def pytest_collection_modifyitems(config, items):
+    rank = {name: i for i, name in enumerate(LONG_MODULES)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: the rest keep their order
+
 
 def _need_shared(*parts: str):
     """Path to a shared file; a missing file skips the test locally and fails it under CI=true."""

@@ -153,6 +153,10 @@ def test_fit_command_bad_input(tmp_path, capsys):
     assert main(["fit", str(closed), "--out", str(out)]) == 2
     assert "no mouth opening was detected" in capsys.readouterr().err
     assert not out.exists()
+    for bad in (["--tolerance", "0"], ["--tolerance", "nan"], ["--max-steps", "0"]):
+        assert main(["fit", str(closed), "--out", str(out), *bad]) == 2
+        assert f"{bad[0]} must be" in capsys.readouterr().err
+    assert not out.exists()
 
 
 def test_fit_refuses_non_finite_start_values(problem):

@@ -3,7 +3,7 @@
 The notebook is executed top to bottom (nbclient, the ``python3`` kernel of this interpreter) in a
 temporary folder, with ``JAXLIPS_NOTEBOOK_RESULTS`` pointing at a JSON file that its last cell writes.
 The checks are the issue's real-clip test: the fit ran on the real clip (not the synthetic fallback),
-its values are finite, it clearly lowered the loss, and the fitted sticky mouth is closer (summed L2
+it converged to finite values, it clearly lowered the loss, and the fitted sticky mouth is closer (summed L2
 over area, width and height) to the video than the best non-sticky one.
 
 Without the shared data the test is skipped locally and fails under ``CI=true`` (the ``shared``
@@ -56,6 +56,10 @@ def test_fit_real_video_notebook(shared, tmp_path, monkeypatch):
         assert r["stderr"][n] is not None and math.isfinite(r["stderr"][n]), (n, r["stderr"])
     for n in ("glue_strength", "evaporation_rate", "muscle_gain"):
         assert r["values"][n] > 0, (n, r["values"])
+
+    # the fit converged (optimistix's termination test, or the trust region below the tolerance on θ)
+    assert r["converged"] is True, r["sticky"]["message"]
+    assert r["nonsticky"]["converged"] is True, r["nonsticky"]["message"]
 
     # the fit clearly improved on its start
     assert math.isfinite(r["loss"]) and math.isfinite(r["start_loss"])
