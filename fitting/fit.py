@@ -25,7 +25,7 @@ from .objective import (
 )
 from .result import FitResult
 
-__all__ = ["fit", "covariance", "search_start", "SEARCH_LEVELS", "SEARCHED"]
+__all__ = ["fit", "covariance", "search_start", "LevenbergMarquardt", "SEARCH_LEVELS", "SEARCHED"]
 
 #: Factors tried for each searched parameter before Levenberg–Marquardt: a coarse log grid around the
 #: start (0.45x to 2.2x, steps of ~1.5x), then a finer one around the coarse grid's best point (steps of
@@ -118,7 +118,9 @@ def fit(
     ``rtol``/``atol``: optimistix's termination test on θ (log values) and the loss. 1e-3 is ~0.1–0.4 %
     on a parameter, far below its standard error; tighter tolerances chase the float32 noise floor of
     the loss (measured on the synthetic demo: ±1 % of the final loss between neighbouring θ), which
-    makes LM reject step after step without terminating.
+    makes LM reject step after step: the fit then stops once the trial step is within the tolerance
+    (:class:`LevenbergMarquardt`). On a real video 1e-2 is enough (its standard errors are tens of
+    per cent).
 
     ``search``: first pick the best point of a log grid around the start (:func:`search_start`;
     the glue strength and evaporation rate, 0.45x to 2.2x, then 0.82x to 1.22x), then run LM from there.
