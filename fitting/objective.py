@@ -317,6 +317,11 @@ def _jacobian(problem: FitProblem, theta: Array) -> tuple[Array, Array]:
     """Residuals (3T,) and their Jacobian (3T, P) by forward mode, tangents as ``problem.tangents``."""
     basis = jnp.eye(theta.shape[0], dtype=theta.dtype)
     push = lambda v: jax.jvp(lambda th: residuals(th, problem), (theta,), (v,))  # noqa: E731
+    if theta.shape[0] == 1:
+        # one tangent: a plain JVP. vmap over a batch of one is 7x slower on XLA CPU (coarse mouth,
+        # float32, 30 frames: 17.5 s against 2.4 s for the plain JVP and 1.0 s for the residuals alone)
+        ys, jac_t = push(basis[0])
+        return ys, jac_t[:, None]
     if problem.tangents == "vmap":
         ys, jac_t = jax.vmap(push)(basis)
     else:

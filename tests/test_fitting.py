@@ -73,7 +73,7 @@ def test_full_residual_jacobian_matches_central_differences(problem4):
         assert errors[1] <= 1e-4 and errors[1] <= errors[0] * 1.5, (name, errors)
 
 
-def test_vmap_and_map_tangents_give_the_same_jacobian(problem):
+def test_vmap_and_map_tangents_give_the_same_jacobian(problem, mesh):
     import dataclasses
 
     theta = to_theta(problem, {"evaporation_rate": 100.0, "muscle_gain": float(problem.scene.muscles.gain)})
@@ -81,6 +81,11 @@ def test_vmap_and_map_tangents_give_the_same_jacobian(problem):
     other = dataclasses.replace(problem, tangents="map" if problem.tangents == "vmap" else "vmap")
     b = np.asarray(jax.jit(jacobian)(other, theta))
     np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12 * np.abs(a).max())
+    # one parameter: a plain JVP (no batch of one), the same column
+    single = _made_up_problem(mesh, ("muscle_gain",))
+    c = np.asarray(jax.jit(jacobian)(single, to_theta(single, {"muscle_gain": float(problem.scene.muscles.gain)})))
+    assert c.shape == (problem.num_residuals, 1)
+    np.testing.assert_allclose(c[:, 0], a[:, 1], rtol=1e-9, atol=1e-12 * np.abs(a).max())
 
 
 def test_levenberg_marquardt_stops_when_the_trust_region_is_below_the_tolerance():
