@@ -64,34 +64,45 @@ def covariance(jac: np.ndarray, res: np.ndarray) -> np.ndarray:
     return s2 * np.linalg.pinv(jac.T @ jac)
 
 
-def search_start(problem: FitProblem, theta0, levels=SEARCH_LEVELS, searched=SEARCHED):
+def search_start(problem: FitProblem, theta0, levels=SEARCH_LEVELS, searched=SEARCHED, *, progress=None):
     """The best point of nested log grids around θ0: at each level, each searched parameter times
     each factor of the level (all combinations; the others as they are), centred on the best point so
     far. Why: the loss of a sticky mouth is V-shaped around the optimum and not convex far from it —
     a wrong glue/evaporation pair opens the lips in other frames and the zipper's stages (columns
     breaking in bursts) give it plateaus and local minima; measured on the synthetic target (60 fps),
     the loss along the glue strength is monotone within ±30 % of the optimum, so LM is started from
-    a point of the finer grid (steps of 22 %). The grid points of one level run as one batched
-    simulation. Returns (θ, loss at θ, number of simulations).
+    a point of the finer grid (steps of 22 %).
+
+    The points run one after the other through the residual function the fit compiles anyway (no
+    compilation of its own): a batch of simulations under ``vmap`` was slower than the same runs in
+    turn on XLA CPU (coarse mouth, 8 points: 11.2 s against 7.4 s; on the paper mouth the batch of 25
+    had not finished after 45 min, ~4x its serial time). ``progress(i, n, loss)`` is called after
+    each point. Returns (θ, loss at θ, number of simulations).
     """
     idx = [i for i, n in enumerate(problem.names) if n in searched and PARAMETERS[n].log]
     if not idx or not levels:
         return theta0, None, 0
-    loss = lambda th: 0.5 * jnp.sum(residuals(th, problem) ** 2)  # noqa: E731
-    batch = jax.jit(jax.vmap(loss) if problem.tangents == "vmap" else (lambda p: jax.lax.map(loss, p)))
+    res = jax.jit(residuals)
     best = np.asarray(theta0, dtype=np.float64)
     best_loss, n_sims = None, 0
+    grids_per_level = []
     for factors in levels:
         logs = np.log(np.asarray(factors, dtype=np.float64))
-        grids = np.meshgrid(*([logs] * len(idx)), indexing="ij")
+        grids_per_level.append(np.meshgrid(*([logs] * len(idx)), indexing="ij"))
+    n_total = sum(g[0].size for g in grids_per_level) - (len(levels) - 1)  # later centres are known
+    for grids in grids_per_level:
         pts = np.repeat(best[None], grids[0].size, axis=0)
         for g, i in zip(grids, idx):
             pts[:, i] += g.ravel()
         if best_loss is not None:  # the centre is known already
             pts = pts[np.any(np.abs(pts - best[None]) > 1e-12, axis=1)]
-        losses = np.asarray(batch(jnp.asarray(pts, theta0.dtype)), dtype=np.float64)
-        losses = np.where(np.isfinite(losses), losses, np.inf)
-        n_sims += len(pts)
+        losses = np.empty(len(pts))
+        for k, pt in enumerate(pts):
+            r = np.asarray(res(jnp.asarray(pt, theta0.dtype), problem), dtype=np.float64)
+            losses[k] = 0.5 * np.sum(r**2) if np.all(np.isfinite(r)) else np.inf
+            n_sims += 1
+            if progress is not None:
+                progress(n_sims, n_total, losses[k])
         k = int(np.argmin(losses))
         if best_loss is None or losses[k] < best_loss:
             best, best_loss = pts[k], float(losses[k])
@@ -177,7 +188,11 @@ def fit(
         raise FitError("the simulation at the start values produced NaN/inf; choose other start values")
     theta_lm, n_search = theta0, 0
     if search:
-        theta_lm, search_loss, n_search = search_start(problem, theta0)
+        def search_progress(i, n, loss):
+            if progress is True and i % 5 == 0 and i < n:
+                print(f"  start search: {i}/{n} simulations", file=sys.stderr, flush=True)
+
+        theta_lm, search_loss, n_search = search_start(problem, theta0, progress=search_progress)
         if n_search:
             vals = {n: float(v) for n, v in from_theta(problem, theta_lm).items()}
             history.append({"iteration": -1, "loss": search_loss, "step_size": float("nan"), **vals})
