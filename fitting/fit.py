@@ -46,14 +46,37 @@ class LevenbergMarquardt(optx.LevenbergMarquardt):
     (or of a real video, whose loss is flat and noisy there) every step within the loss's noise floor
     is rejected, the trust region shrinks towards zero, and the solve runs to ``max_steps`` although θ
     can no longer move by more than the tolerance — which is what convergence on θ means.
+
+    Also, no stop on the first step: optimistix's first step only evaluates the start (θ does not
+    move, and the residuals are compared with zeros), so its test passes whenever the start's
+    residuals are small against the tolerance — with :func:`termination_norm` an RMS below 1 % —
+    and a fit from a good search point stopped there, 10 % off (paper mesh, before this guard).
     """
 
     def terminate(self, fn, y, args, options, state, tags):
         done, result = super().terminate(fn, y, args, options, state, tags)
+        done = done & (state.num_accepted_steps > 1)
         trial_step = state.y_eval - y
         scale = self.atol + self.rtol * jnp.abs(y)
         stalled = (state.num_steps_since_acceptance > 0) & (self.norm(trial_step / scale) < 1)
         return done | stalled, result
+
+
+def termination_norm(n_par: int) -> Callable:
+    """The norm of the termination test, for θ (P values) and for the residuals.
+
+    optimistix uses one norm for the change of θ and of the residuals; the residuals are steep in θ
+    on the frames where a zipper stage starts (a 1e-4 change of log glue moves them by ~1e-2), so the
+    max norm never lets a float32 fit stop. θ: max norm; residuals: RMS over frames, with a 10x
+    looser tolerance (an average change below ~1 % of the metric scales).
+    """
+
+    def norm(x):
+        if x.size == n_par:
+            return optx.max_norm(x)
+        return optx.rms_norm(x) / F_TOLERANCE_FACTOR
+
+    return norm
 
 
 def covariance(jac: np.ndarray, res: np.ndarray) -> np.ndarray:
@@ -171,17 +194,7 @@ def fit(
     fn = residual_function(on_residual=on_res, on_jacobian=on_jac)
     n_par = len(problem.names)
 
-    def norm(x):
-        # optimistix's termination test uses one norm for the change of θ and of the residuals; the
-        # residuals are steep in θ on the frames where a zipper stage starts (a 1e-4 change of log
-        # glue moves them by ~1e-2), so the max norm never lets a float32 fit stop. θ: max norm;
-        # residuals: RMS over frames, with a 10x looser tolerance (an average change below ~1 % of
-        # the metric scales).
-        if x.size == n_par:
-            return optx.max_norm(x)
-        return optx.rms_norm(x) / F_TOLERANCE_FACTOR
-
-    solver = LevenbergMarquardt(rtol=rtol, atol=atol, norm=norm, verbose=verbose)
+    solver = LevenbergMarquardt(rtol=rtol, atol=atol, norm=termination_norm(n_par), verbose=verbose)
     t0 = time.perf_counter()
     start_res = np.asarray(jax.jit(residuals)(theta0, problem))
     if not np.all(np.isfinite(start_res)):

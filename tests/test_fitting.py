@@ -113,6 +113,31 @@ def test_levenberg_marquardt_stops_when_the_trust_region_is_below_the_tolerance(
     assert float(jnp.max(jnp.abs(ours.value - c))) < 1e-4
 
 
+def test_levenberg_marquardt_does_not_stop_at_a_good_start():
+    """A start whose residuals are already small (RMS < 1 %, as after a good start search) but 10 %
+    off in θ: optimistix's first step only evaluates the start, and its test (θ unchanged, residuals
+    against zeros) passed there with the fit's residual norm. The fit must take its steps."""
+    import optimistix as optx
+
+    from fitting.fit import LevenbergMarquardt, termination_norm
+
+    t = jnp.linspace(0.0, 1.0, 150)
+    truth = jnp.array([np.log(0.08), np.log(100.0)])
+
+    def fn(th, args):
+        return 0.1 * ((jnp.exp(th[0] - truth[0]) - 1) * t + (jnp.exp(th[1] - truth[1]) - 1) * (t**2 - t))
+
+    start = truth + jnp.log(0.9)
+    assert float(jnp.sqrt(jnp.mean(fn(start, None) ** 2))) < 1e-2
+    plain = optx.least_squares(fn, optx.LevenbergMarquardt(1e-3, 1e-3, norm=termination_norm(2)), start,
+                               max_steps=30, throw=False)
+    ours = optx.least_squares(fn, LevenbergMarquardt(1e-3, 1e-3, norm=termination_norm(2)), start,
+                              max_steps=30, throw=False)
+    assert int(plain.stats["num_steps"]) == 1 and np.allclose(plain.value, start)  # the trap
+    assert ours.result == optx.RESULTS.successful and int(ours.stats["num_steps"]) > 1
+    np.testing.assert_allclose(ours.value, truth, atol=2e-3)
+
+
 def test_covariance_of_a_linear_model_is_the_textbook_one():
     rng = np.random.default_rng(0)
     jac = rng.normal(size=(50, 2))
