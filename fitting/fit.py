@@ -25,14 +25,14 @@ from .objective import (
 )
 from .result import FitResult
 
-__all__ = ["fit", "covariance", "search_start", "LevenbergMarquardt", "SEARCH_LEVELS", "SEARCHED"]
+__all__ = ["fit", "covariance", "search_start", "LevenbergMarquardt", "termination_norm", "SEARCH_LEVELS", "SEARCHED"]
 
 #: Factors tried for each searched parameter before Levenberg–Marquardt: a coarse log grid around the
 #: start (0.45x to 2.2x, steps of ~1.5x), then a finer one around the coarse grid's best point (steps of
 #: ~1.22x; see :func:`search_start`). No product of the factors is within 9 % of 0.5 or 2, so from a
 #: start 2x off the search does not land on the answer by construction: LM does the last ~10 %.
 SEARCH_LEVELS = ((0.45, 0.67, 1.0, 1.5, 2.2), (0.82, 1.0, 1.22))
-#: How much looser the termination test is on the residuals (RMS) than on θ (see :func:`fit`).
+#: How much looser the termination test is on the residuals (RMS) than on θ (see :func:`termination_norm`).
 F_TOLERANCE_FACTOR = 10.0
 #: The parameters the start search varies (the physical ones; nuisances stay at their start).
 SEARCHED = ("glue_strength", "evaporation_rate")
