@@ -17,7 +17,6 @@ from .objective import (
     FitProblem,
     current_values,
     from_theta,
-    jacobian,
     residual_function,
     residuals,
     simulated_curves,
@@ -221,8 +220,10 @@ def fit(
     theta = sol.value
     if not np.all(np.isfinite(np.asarray(theta))):
         raise FitError(f"the fit diverged (parameters became non-finite: {np.asarray(theta).tolist()})")
-    jac = np.asarray(jax.jit(jacobian)(problem, theta))
-    res = np.asarray(jax.jit(residuals)(theta, problem))
+    # the residuals and Jacobian at the last accepted θ (= sol.value) are in the solver's state: the
+    # Jacobian is a matrix product there (our JVP rule), so no simulation runs again for them
+    res = np.asarray(sol.state.f_info.residual)
+    jac = np.asarray(sol.state.f_info.jac.as_matrix())
     wall = time.perf_counter() - t0
     if not (np.all(np.isfinite(res)) and np.all(np.isfinite(jac))):
         raise FitError("the fit diverged: the residuals or their Jacobian are NaN/inf at the end")
@@ -244,8 +245,8 @@ def fit(
         converged=converged,
         message=_message(sol),
         iterations=int(sol.stats.get("num_steps", len(history))),
-        n_residual_evals=counts["res"] + 2 + n_search,  # + the start, end and search evaluations
-        n_jacobian_evals=counts["jac"] + 1,
+        n_residual_evals=counts["res"] + 1 + n_search,  # + the start and the search evaluations
+        n_jacobian_evals=counts["jac"],
         wall_time=wall,
         loss=0.5 * float(np.sum(res**2)),
         start_loss=0.5 * float(np.sum(start_res**2)),

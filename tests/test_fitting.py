@@ -138,6 +138,23 @@ def test_levenberg_marquardt_does_not_stop_at_a_good_start():
     np.testing.assert_allclose(ours.value, truth, atol=2e-3)
 
 
+def test_fit_result_residuals_and_stderr_are_those_at_the_fitted_values(problem):
+    """The result's residuals and Gauss–Newton errors come from the solver's last accepted step (no
+    extra simulation): they must equal the residuals and the covariance recomputed at the values
+    (float64, two LM steps from a start off in the evaporation rate)."""
+    from fitting import fit
+
+    start = {"evaporation_rate": 60.0, "muscle_gain": float(problem.scene.muscles.gain)}
+    r = fit(problem, start, max_steps=2, search=False, progress=False)
+    theta = to_theta(problem, r.values)
+    assert abs(r.values["evaporation_rate"] - 60.0) > 1e-6  # θ moved
+    np.testing.assert_allclose(r.residuals, np.asarray(jax.jit(residuals)(theta, problem)), rtol=1e-7, atol=1e-10)
+    jac = np.asarray(jax.jit(jacobian)(problem, theta))
+    se = np.sqrt(np.diag(covariance(jac, r.residuals)))
+    np.testing.assert_allclose([r.stderr[n] / r.values[n] for n in problem.names], se, rtol=1e-6)
+    assert r.n_jacobian_evals == r.iterations and r.n_residual_evals == 1  # the start; no search
+
+
 def test_covariance_of_a_linear_model_is_the_textbook_one():
     rng = np.random.default_rng(0)
     jac = rng.normal(size=(50, 2))

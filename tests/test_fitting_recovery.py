@@ -50,3 +50,4 @@ def test_recovers_glue_strength_and_evaporation_rate_within_5_percent(synthetic)
         rel = result.values[name] / truth[name] - 1
         assert abs(rel) <= 0.05, (name, rel, result.summary())
         assert np.isfinite(result.stderr[name]) and result.stderr[name] > 0
+    assert result.n_jacobian_evals == result.iterations  # one per LM step, none after
