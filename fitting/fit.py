@@ -86,7 +86,8 @@ def covariance(jac: np.ndarray, res: np.ndarray) -> np.ndarray:
     return s2 * np.linalg.pinv(jac.T @ jac)
 
 
-def search_start(problem: FitProblem, theta0, levels=SEARCH_LEVELS, searched=SEARCHED, *, progress=None):
+def search_start(problem: FitProblem, theta0, levels=SEARCH_LEVELS, searched=SEARCHED, *, progress=None,
+                 start_loss=None):
     """The best point of nested log grids around θ0: at each level, each searched parameter times
     each factor of the level (all combinations; the others as they are), centred on the best point so
     far. Why: the loss of a sticky mouth is V-shaped around the optimum and not convex far from it —
@@ -99,19 +100,20 @@ def search_start(problem: FitProblem, theta0, levels=SEARCH_LEVELS, searched=SEA
     compilation of its own): a batch of simulations under ``vmap`` was slower than the same runs in
     turn on XLA CPU (coarse mouth, 8 points: 11.2 s against 7.4 s; on the paper mouth the batch of 25
     had not finished after 45 min, ~4x its serial time). ``progress(i, n, loss)`` is called after
-    each point. Returns (θ, loss at θ, number of simulations).
+    each point. ``start_loss``: the loss at θ0 if known (the fit has it), so that θ0 is not run again.
+    Returns (θ, loss at θ, number of simulations).
     """
     idx = [i for i, n in enumerate(problem.names) if n in searched and PARAMETERS[n].log]
     if not idx or not levels:
         return theta0, None, 0
     res = jax.jit(residuals)
     best = np.asarray(theta0, dtype=np.float64)
-    best_loss, n_sims = None, 0
+    best_loss, n_sims = start_loss, 0
     grids_per_level = []
     for factors in levels:
         logs = np.log(np.asarray(factors, dtype=np.float64))
         grids_per_level.append(np.meshgrid(*([logs] * len(idx)), indexing="ij"))
-    n_total = sum(g[0].size for g in grids_per_level) - (len(levels) - 1)  # later centres are known
+    n_total = sum(g[0].size for g in grids_per_level) - len(levels) + (start_loss is None)  # known centres
     for grids in grids_per_level:
         pts = np.repeat(best[None], grids[0].size, axis=0)
         for g, i in zip(grids, idx):
@@ -204,7 +206,8 @@ def fit(
             if progress is True and i % 5 == 0 and i < n:
                 print(f"  start search: {i}/{n} simulations", file=sys.stderr, flush=True)
 
-        theta_lm, search_loss, n_search = search_start(problem, theta0, progress=search_progress)
+        known = 0.5 * float(np.sum(start_res.astype(np.float64) ** 2))  # θ0 ran already: not again
+        theta_lm, search_loss, n_search = search_start(problem, theta0, progress=search_progress, start_loss=known)
         if n_search:
             vals = {n: float(v) for n, v in from_theta(problem, theta_lm).items()}
             history.append({"iteration": -1, "loss": search_loss, "step_size": float("nan"), **vals})
