@@ -5,9 +5,11 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optimistix as optx
 import pytest
 
 from fitting import FitError, Target, covariance, jacobian, make_problem, residuals, to_theta
+from fitting.fit import LevenbergMarquardt, termination_norm
 from jaxlips.cli import main
 from jaxlips.mesh import mouth_mesh
 from jaxlips.scenarios import scenario_scene
@@ -93,10 +95,6 @@ def test_levenberg_marquardt_stops_when_the_trust_region_is_below_the_tolerance(
     every step within the noise is rejected. optimistix's LM only tests convergence on accepted
     steps and runs out of steps; ours stops once the trial step is within the tolerance on θ, at
     the same point."""
-    import optimistix as optx
-
-    from fitting.fit import LevenbergMarquardt
-
     c = jnp.array([1.0, -2.0, 0.5])
 
     def fn(th, args):
@@ -117,10 +115,6 @@ def test_levenberg_marquardt_does_not_stop_at_a_good_start():
     """A start whose residuals are already small (RMS < 1 %, as after a good start search) but 10 %
     off in θ: optimistix's first step only evaluates the start, and its test (θ unchanged, residuals
     against zeros) passed there with the fit's residual norm. The fit must take its steps."""
-    import optimistix as optx
-
-    from fitting.fit import LevenbergMarquardt, termination_norm
-
     t = jnp.linspace(0.0, 1.0, 150)
     truth = jnp.array([np.log(0.08), np.log(100.0)])
 
