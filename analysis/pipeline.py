@@ -21,6 +21,7 @@ import numpy as np
 from ._errors import AnalysisError
 from .autobox import SAMPLES, SCAN_FRAMES, SCAN_S, AutoBox, auto_box, find_mouth_box, sample_frames
 from .curves import Curves
+from .inner_lip import LipModel, calibrate_lips, lip_mask
 from .metrics import measure_openings
 from .presence import Reference, box_colour, is_visible, reference_colour
 from .roi import Box, parse_box
@@ -38,7 +39,13 @@ from .threshold import CALIBRATION_FRAMES, CALIBRATION_S, ThresholdChoice, auto_
 from .tracking import Event, TrackState, track_step
 from .video import Frame, is_path, iter_frames
 
-__all__ = ["FrameResult", "extract", "resolve_box"]
+__all__ = ["FrameResult", "METHODS", "extract", "resolve_box"]
+
+METHODS = ("lips", "threshold")
+"""Segmentations: ``"lips"`` (default, :mod:`analysis.inner_lip`), ``"threshold"`` (the paper's)."""
+
+REST_MIN = 3
+"""The lip calibration uses at least this many rest frames (or the whole window if shorter)."""
 
 _NO_IMAGE = np.zeros((0, 0, 3), dtype=np.uint8)
 
@@ -100,6 +107,7 @@ def extract(
     source: str | os.PathLike | Iterable[object],
     *,
     box: Box | Sequence[int] | str = "auto",
+    method: str = "lips",
     threshold: int | str = "auto",
     teeth: bool = False,
     hull: bool = False,
@@ -114,8 +122,11 @@ def extract(
     """Run the paper's pipeline on a video file or an iterable of frames; returns :class:`Curves`.
 
     ``box``: ``"auto"``, ``"x,y,w,h"``, a :class:`Box` or 4 ints (input px; left/right edges on
-    the mouth corners). ``threshold``: ``"auto"`` (rule in :mod:`analysis.threshold`) or a grey
-    level 1-255 (dark = grey < threshold). ``teeth``, ``hull``: see :mod:`analysis.segment`.
+    the mouth corners). ``method``: ``"lips"`` (default: the opening between the inner lip edges,
+    :mod:`analysis.inner_lip`) or ``"threshold"`` (the paper's dark threshold). ``threshold``
+    (method ``"threshold"`` only): ``"auto"`` (rule in :mod:`analysis.threshold`) or a grey
+    level 1-255 (dark = grey < threshold). ``teeth``, ``hull``: see :mod:`analysis.segment`
+    (``hull`` applies to both methods, ``teeth`` to the threshold only).
     ``work_width``: mouths wider than this are processed at this width (``None``: full
     resolution). ``min_area``: smallest opening as a fraction of the squared mouth width.
     ``fps``/``channel_order``: for iterables of bare arrays (see :func:`analysis.video.iter_frames`).
@@ -124,7 +135,12 @@ def extract(
     ``progress``: an object with ``update(n_done)`` and ``close()``. ``on_frame``: called with a
     :class:`FrameResult` for every frame (for overlays).
     """
+    if not isinstance(method, str) or method.strip().lower() not in METHODS:
+        raise AnalysisError(f"method must be one of {', '.join(METHODS)}, not {method!r}")
+    method = method.strip().lower()
     fixed: int | None
+    if threshold is None:
+        threshold = "auto"
     if isinstance(threshold, str):
         if threshold.strip().lower() == "auto":
             fixed = None
@@ -137,6 +153,9 @@ def extract(
         fixed = int(threshold)
     if fixed is not None and not (1 <= fixed <= 255):
         raise AnalysisError(f"threshold must be a grey level from 1 to 255, not {fixed}")
+    if fixed is not None and method != "threshold":
+        raise AnalysisError(f"a fixed threshold ({fixed}) needs method='threshold'; the default method "
+                            "'lips' calibrates itself")
 
     the_box, found, frames = resolve_box(source, box, fps=fps, channel_order=channel_order)
     frames = iter(frames)
@@ -158,10 +177,13 @@ def extract(
     state = TrackState()
     no_openings = np.zeros((0, 7))
 
+    lips: LipModel | None = None
+
     def analyse(f: Frame, prep: tuple, thr: int, visible: bool, crop: np.ndarray | None) -> None:
         nonlocal state
         if visible:
-            contours = find_openings(dark_mask(prep[0], thr, prep[1]), seg)
+            mask = lip_mask(prep[0], lips) if lips is not None else dark_mask(prep[0], thr, prep[1])
+            contours = find_openings(mask, seg)
             ops = measure_openings(contours, seg.norm_width)
         else:
             contours, ops = [], no_openings
@@ -214,13 +236,19 @@ def extract(
     else:
         ref = reference_colour(np.array([b[2] for b in window]))
     gate = (lambda ycc: is_visible(ref, ycc)) if check_mouth else (lambda ycc: True)
-    if fixed is None:
-        seen = [b for b in window if gate(b[2])] or window
+    seen = [b for b in window if gate(b[2])] or window
+    if fixed is None or method == "lips":
         levels = np.array([grey_levels(b[1][0], seg.min_area_px) for b in seen], dtype=float)
+    if fixed is None:
         choice = auto_threshold(levels[:, 0], levels[:, 1])
     else:
         choice = ThresholdChoice(value=fixed, rule="fixed")
     thr = choice.value
+    if method == "lips":
+        # rest frames: the most closed tenth of the calibration window (highest dark levels)
+        n_rest = int(min(len(seen), max(REST_MIN, len(seen) // 10)))
+        order = np.argsort(-levels[:, 0], kind="stable")[:n_rest]
+        lips = calibrate_lips([seen[i][1][0] for i in order], seg.norm_width)
     for f, prep, ycc, crop in buffered:
         analyse(f, prep, thr, gate(ycc), crop)
     buffered.clear()
@@ -238,8 +266,9 @@ def extract(
         "frame_size": [width, height],
         "box": list(the_box.as_tuple()),
         "box_source": "auto" if found is not None else "given",
-        "threshold": thr,
-        "threshold_rule": choice.rule,
+        "method": method,
+        "threshold": thr if method == "threshold" else None,
+        "threshold_rule": choice.rule if method == "threshold" else None,
         "threshold_levels": {
             "rest": choice.rest_level,
             "cavity": choice.cavity_level,
@@ -252,6 +281,7 @@ def extract(
         "min_area_px": seg.min_area_px,
         "teeth": seg.teeth,
         "hull": seg.hull,
+        "lip_model": lips.as_dict() if lips is not None else None,
         "fps": float(1.0 / np.median(np.diff(t))) if t.size > 1 else float("nan"),
         "mouth_check": bool(check_mouth),
         "reference_colour_ycrcb": ref.as_list(),

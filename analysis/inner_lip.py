@@ -1,0 +1,196 @@
+"""The opening between the lips, column by column: the default segmentation (``method="lips"``).
+
+The paper's dark threshold (:mod:`analysis.segment`, ``method="threshold"``) outlines the darkest
+pockets of a real open mouth -- the shadow at the corners, the strip above the teeth -- and misses
+the opening a person sees, between the inner edges of the lips, where teeth, tongue and the
+dark-grey inner mouth all count as opening. This module measures that region.
+
+Rule. Calibration, once per video, from its rest frames (the frames in which the mouth is most
+closed: the auto box's rest frames, or the most closed tenth of the calibration window by the dark
+level of :mod:`analysis.threshold`), on the blurred grey box at the work scale:
+
+* ``line[x]``: per column, the darkest row within 0.12 W of the box's mouth row (0.35 W below its
+  top, see :func:`analysis.roi.box_from_corners`) of the rest frames' median image, median-filtered
+  across columns: the closed mouth line;
+* ``upper[x]``, ``lower[x]``: the lip levels, the median grey of the rest image between
+  ``LIP_NEAR`` and ``LIP_FAR`` W above / below the line;
+* ``rest_gap``: the gap this rule measures on the rest frames themselves (the crease's own
+  thickness, middle half of the mouth), subtracted from every gap, so the closed crease is closed.
+
+Per frame and column ``x``:
+
+1. the *seed* is the darkest pixel between ``SEARCH_UP`` W above and ``SEARCH_DOWN`` W below the
+   line (inside the opening when the mouth is open; the crease when it is closed), of grey ``m``;
+2. a pixel is *not lip* above the seed when it is darker than ``upper - ALPHA (upper - m)`` or
+   brighter than ``upper + TEETH`` grey levels (upper teeth); below it, when darker than
+   ``lower - ALPHA (lower - m)``;
+3. the inner edge of each lip is where, walking out from the seed, the first run of ``RUN`` W of
+   lip pixels starts; the gap is ``bottom - top - rest_gap``;
+4. the column is open when the lips are darker... i.e. when ``min(upper, lower) - m >= MIN_CONTRAST``
+   grey levels and its gap is at least ``MIN_GAP`` W, and not within ``EDGE`` W of the box's sides.
+
+The open columns' intervals form the opening mask, measured like the threshold's mask (top-level
+contours, specks dropped, :mod:`analysis.metrics`): lips touching between two open stretches give
+two openings.
+
+Why this route, measured on the 146 hand-labelled frames of the 20 labelled ``tal80dlc`` clips
+(height of the largest opening against the labelled largest aperture, both over the labelled mouth
+width; box from the labelled corners; ``benchmarks/bench_analysis.py --labels`` prints the per-clip
+figures of both methods):
+
+=====================================================  ==========  =======  =====  ==========
+candidate                                               median|e|   p90|e|   bias   open/closed
+=====================================================  ==========  =======  =====  ==========
+dark threshold (the paper's, automatic)                 see bench
+walk from the seed, lip levels from rest frames (this)  0.048       0.14     -0.03  0.80-0.82
+per-column shift of the rest lips' profile (NCC)        0.050       0.21     +0.00  0.82
+strongest vertical gradients around the seed            0.060       0.17     +0.01  0.76
+=====================================================  ==========  =======  =====  ==========
+
+None of them reaches the issue's target (median 0.02, p90 0.05, 95 % agreement); the walk has the
+smallest spread and errs on the safe side (it stops early at a tongue or a shadow inside the mouth,
+never runs into the skin), needs no texture, and works on the simulator's renders (a uniform dark
+cavity between uniform lips, where it reduces to a half-contrast threshold per column).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from ._errors import AnalysisError
+
+__all__ = ["LipModel", "calibrate_lips", "lip_columns", "lip_mask"]
+
+LINE_ROW = 0.35
+"""The mouth row in the box, as a fraction of the box width below its top (``box_from_corners``)."""
+LINE_SEARCH = 0.12
+LIP_NEAR = 0.03
+LIP_FAR = 0.07
+SEARCH_UP = 0.10
+SEARCH_DOWN = 0.30
+ALPHA = 0.5
+TEETH = 25.0
+RUN = 0.02
+MIN_CONTRAST = 10.0
+MIN_GAP = 0.01
+EDGE = 0.03
+
+
+@dataclass(frozen=True)
+class LipModel:
+    """Per-video calibration of :func:`lip_columns` (work pixels of the box, grey 0-255).
+
+    ``line``, ``upper``, ``lower``: (w,) mouth-line row and lip levels per column; ``rest_gap``:
+    the gap measured at rest (px); ``width``: the mouth width in work px (sets the lengths)."""
+
+    line: np.ndarray
+    upper: np.ndarray
+    lower: np.ndarray
+    rest_gap: float
+    width: float
+
+    def as_dict(self) -> dict:
+        return {
+            "line_row_median": float(np.median(self.line)),
+            "upper_lip_level": float(np.median(self.upper)),
+            "lower_lip_level": float(np.median(self.lower)),
+            "rest_gap_px": float(self.rest_gap),
+        }
+
+
+def _as_float(grey: np.ndarray) -> np.ndarray:
+    g = np.asarray(grey)
+    if g.ndim != 2 or min(g.shape) < 2:
+        raise AnalysisError(f"a lip image must be (h, w) grey, not shape {g.shape}")
+    return g.astype(np.float32, copy=False)
+
+
+def _levels(med: np.ndarray, line: np.ndarray, sign: int, near: int, far: int) -> np.ndarray:
+    h, w = med.shape
+    cols = np.arange(w)
+    rows = [np.clip(line + sign * d, 0, h - 1) for d in range(near, far + 1)]
+    return np.median(np.stack([med[r, cols] for r in rows]), axis=0)
+
+
+def calibrate_lips(rest: Sequence[np.ndarray], width: float | None = None) -> LipModel:
+    """The lip model from rest frames: (h, w) blurred grey boxes at the work scale (at least one).
+
+    ``width``: the mouth width in the same pixels (default the image width)."""
+    if len(rest) == 0:
+        raise AnalysisError("the lip calibration needs at least one rest frame")
+    med = np.median(np.stack([_as_float(g) for g in rest]), axis=0)
+    h, w = med.shape
+    width = float(w if width is None else width)
+    y0 = LINE_ROW * width
+    lo, hi = int(max(0, y0 - LINE_SEARCH * width)), int(min(h, y0 + LINE_SEARCH * width + 1))
+    if hi - lo < 2:
+        raise AnalysisError(f"the box ({w}x{h} work px) is too short to hold the mouth line")
+    line = lo + np.argmin(med[lo:hi], axis=0)
+    k = max(3, int(round(0.05 * width)) | 1)
+    if w >= k:
+        line = np.rint(cv2.medianBlur(line.astype(np.float32).reshape(1, -1), min(k, 5))).ravel()
+        line = line.astype(np.int64)
+    near, far = max(1, int(round(LIP_NEAR * width))), max(2, int(round(LIP_FAR * width)))
+    upper = _levels(med, line, -1, near, far).astype(np.float32)
+    lower = _levels(med, line, +1, near, far).astype(np.float32)
+    model = LipModel(line.astype(np.int64), upper, lower, 0.0, width)
+    gaps = []
+    for g in rest:
+        top, bottom, _ = lip_columns(g, model)
+        gaps.append(bottom - top)
+    gaps = np.stack(gaps)[:, w // 4 : max(w // 4 + 1, 3 * w // 4)]
+    return LipModel(model.line, upper, lower, float(np.median(gaps)), width)
+
+
+def lip_columns(grey: np.ndarray, model: LipModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per column of a (h, w) blurred grey box: the inner edges ``top``, ``bottom`` (rows; the
+    opening is rows ``top .. bottom - 1``) and the contrast ``min(upper, lower) - seed grey``;
+    all (w,). Before the rest gap is subtracted (see :func:`lip_mask`)."""
+    g = _as_float(grey)
+    h, w = g.shape
+    if w != model.line.shape[0]:
+        raise AnalysisError(f"lip model is for {model.line.shape[0]} columns, the image has {w}")
+    W = model.width
+    rows = np.arange(h)[:, None]
+    line = model.line[None, :]
+    band = (rows >= line - SEARCH_UP * W) & (rows <= line + SEARCH_DOWN * W)
+    seed = np.argmin(np.where(band, g, np.float32(1e9)), axis=0)
+    m = g[seed, np.arange(w)]
+    t_up = model.upper - ALPHA * (model.upper - m)
+    t_lo = model.lower - ALPHA * (model.lower - m)
+    lip_up = ((g >= t_up) & (g <= model.upper + TEETH)).astype(np.uint8)
+    lip_lo = (g >= t_lo).astype(np.uint8)
+    k = max(2, int(round(RUN * W)))
+    ker = np.ones((k, 1), np.uint8)
+    # a run of k lip pixels ending at row y (going up) / starting at row y (going down)
+    run_up = cv2.erode(lip_up, ker, anchor=(0, k - 1), borderType=cv2.BORDER_CONSTANT, borderValue=1)
+    run_lo = cv2.erode(lip_lo, ker, anchor=(0, 0), borderType=cv2.BORDER_CONSTANT, borderValue=1)
+    up = (run_up > 0) & (rows < seed[None, :])
+    lo = (run_lo > 0) & (rows > seed[None, :])
+    top = np.where(up.any(axis=0), h - np.argmax(up[::-1], axis=0), 0)
+    bottom = np.where(lo.any(axis=0), np.argmax(lo, axis=0), h)
+    return top.astype(np.int64), bottom.astype(np.int64), np.minimum(model.upper, model.lower) - m
+
+
+def lip_mask(grey: np.ndarray, model: LipModel) -> np.ndarray:
+    """The opening between the lips: (h, w) uint8, 255 inside (module rule)."""
+    top, bottom, contrast = lip_columns(grey, model)
+    h, w = np.shape(grey)
+    W = model.width
+    gap = bottom - top - model.rest_gap
+    is_open = (contrast >= MIN_CONTRAST) & (gap >= max(1.0, MIN_GAP * W))
+    e = int(EDGE * W)
+    if e:
+        is_open[:e] = False
+        is_open[w - e :] = False
+    # the rest gap is taken off symmetrically: half from each edge
+    half = 0.5 * model.rest_gap
+    t = np.ceil(top + half).astype(np.int64)
+    b = np.floor(bottom - half).astype(np.int64)
+    rows = np.arange(h)[:, None]
+    inside = (rows >= t[None, :]) & (rows < b[None, :]) & is_open[None, :]
+    return np.where(inside, 255, 0).astype(np.uint8)
