@@ -9,22 +9,32 @@ from __future__ import annotations
 import argparse
 import sys
 
+import numpy as np
+
 from ._errors import AnalysisError
 
 __all__ = ["add_parser", "run_extract"]
 
 _DESCRIPTION = """\
 Measure the mouth openings in every frame of VIDEO (Leach & Maddock 2019, section 2): crop the box,
-greyscale (rec601), median blur (kernel scaled to the mouth width), threshold (dark = opening),
-top-level contours, and per frame the number of openings and the largest opening's area, width and
-height, all divided by the mouth width (the box width; area by its square).
+greyscale (rec601), median blur (kernel scaled to the mouth width), segment the opening, top-level
+contours, and per frame the number of openings and the largest opening's area, width and height,
+all divided by the mouth width (the box width; area by its square).
+
+The opening is, by default (--method lips), the region between the inner edges of the lips (teeth,
+tongue and the dark inner mouth count as opening; the closed crease at rest does not), found column
+by column from lip levels calibrated on the video's most closed frames (analysis/inner_lip.py).
+--method threshold is the paper's dark threshold (dark = opening), with --threshold and --teeth.
 
 Prints a short summary on stdout. Output files are written whole or not at all (a temporary file
 in the same folder, renamed at the end). Bad input gives a one-line error and exit status 2.
 """
 
 _EPILOG = """\
-automatic threshold: the first 3 s (at most 180 frames; with --box auto from its first rest frame)
+lip calibration (--method lips): the most closed tenth of the first 3 s (at most 180 frames; with
+--box auto from its first rest frame) gives the mouth line and the grey levels of both lips.
+
+automatic threshold (--method threshold): the first 3 s (at most 180 frames; with --box auto from its first rest frame)
 are calibration frames; T is the midpoint between how dark the box gets when the mouth is closed
 (90th percentile of the frames' dark levels) and the darkest frame, or, if those are close, below
 every calibration frame. See analysis/threshold.py.
@@ -35,7 +45,7 @@ taken on the frames where the mouth is most closed. See analysis/autobox.py.
 
 examples:
   jaxlips extract clip.mp4 --out curves.csv --plot curves.png --overlay sheet.png
-  jaxlips extract clip.mp4 --box 412,300,800,500 --threshold 40 --teeth --hull --json openings.json
+  jaxlips extract clip.mp4 --box 412,300,800,500 --method threshold --threshold 40 --teeth --json openings.json
 """
 
 
@@ -94,17 +104,24 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         "reports the box and the frames it used",
     )
     p.add_argument(
+        "--method",
+        choices=("lips", "threshold"),
+        default="lips",
+        help="lips (default): the opening between the inner lip edges; threshold: the paper's dark "
+        "threshold (dark pixels = opening)",
+    )
+    p.add_argument(
         "--threshold",
         type=_threshold_arg,
         default="auto",
         metavar="auto|N",
-        help="grey level below which a blurred pixel is dark (opening), 1-255; 'auto' (default) "
-        "picks one per video (rule below)",
+        help="--method threshold: grey level below which a blurred pixel is dark (opening), 1-255; "
+        "'auto' (default) picks one per video (rule below)",
     )
     p.add_argument(
         "--teeth",
         action="store_true",
-        help="teeth suppression: bright, unsaturated pixels (HSV S<=60, V>=170) that touch the dark "
+        help="--method threshold: teeth suppression: bright, unsaturated pixels (HSV S<=60, V>=170) that touch the dark "
         "cavity count as opening, not lip (on greyscale video: brighter than 170)",
     )
     p.add_argument(
@@ -182,6 +199,7 @@ def run_extract(args: argparse.Namespace) -> int:
     curves = extract(
         args.video,
         box=args.box,
+        method=args.method,
         threshold=args.threshold,
         teeth=args.teeth,
         hull=args.hull,
@@ -193,7 +211,11 @@ def run_extract(args: argparse.Namespace) -> int:
     )
     ci = curves.info
     n = len(curves)
-    if info.frame_count > 0 and n < info.frame_count - 1:
+    # compare durations, not counts: some AVI indexes hold an empty entry after every coded frame
+    # (the container's count and rate are then twice what decodes, see analysis/video.py)
+    period = float(np.median(np.diff(curves.t))) if n > 1 else float("nan")
+    if (info.frame_count > 0 and np.isfinite(info.fps) and np.isfinite(period)
+            and n * period < info.frame_count / info.fps - 2.0 * period):
         print(
             f"jaxlips extract: warning: decoded {n} of the {info.frame_count} frames the container "
             "reports (truncated or damaged video?); the curves cover the decoded frames",
@@ -219,8 +241,14 @@ def run_extract(args: argparse.Namespace) -> int:
     print(f"video     {args.video}: {n} frames, {ci['frame_size'][0]}x{ci['frame_size'][1]}, "
           f"{ci['fps']:.3g} fps")
     print(f"box       {box_text}; mouth width {curves.mouth_width_px:.0f} px")
-    print(f"threshold {ci['threshold']} ({ci['threshold_rule']}); kernel {ci['kernel']} px at a "
-          f"{ci['work_width']} px work width")
+    if ci["method"] == "threshold":
+        print(f"threshold {ci['threshold']} ({ci['threshold_rule']}); kernel {ci['kernel']} px at a "
+              f"{ci['work_width']} px work width")
+    else:
+        lm = ci["lip_model"]
+        print(f"method    lips (inner lip edges; lip levels {lm['upper_lip_level']:.0f} upper, "
+              f"{lm['lower_lip_level']:.0f} lower, rest gap {lm['rest_gap_px']:.1f} px); kernel "
+              f"{ci['kernel']} px at a {ci['work_width']} px work width")
     print(f"openings  in {open_frames}/{n} frames; max count {int(curves.count.max(initial=0))}; "
           f"max area {curves.area.max(initial=0):.4f} W^2; {len(curves.events)} merge/split events")
     if ci.get("frames_without_mouth"):

@@ -2,8 +2,15 @@
 
 Frames are read one at a time (memory does not grow with the length of the video). A file's
 timestamps come from the container (``CAP_PROP_POS_MSEC`` after each decoded frame), so variable
-frame rate video gets its real times; where the container gives none (or a non-increasing value)
-the time advances by one nominal frame period instead.
+frame rate video gets its real times, counted from the first decoded frame (``t = 0`` there).
+Where the container gives none (or a non-increasing value, as for the frames FFmpeg flushes
+from its decoder at the end of some AVI files) the time advances by the last observed frame
+interval, or by one nominal frame period before any was observed.
+
+Never the nominal rate alone: the TaL80 lip clips (``tal80dlc``) are AVI files whose index holds an
+empty entry after every coded frame, so the container reports ~120 fps while the decoded frames
+are ~1/60 s apart; their timestamps are 16.64 ms apart (and start at 33.3 ms), so ``t`` comes out
+as decoded index / true rate.
 
 Images are ``uint8`` arrays of shape ``(H, W, 3)`` in OpenCV's BGR order (or ``(H, W)`` grey).
 Iterables may yield bare arrays, ``(t, image)`` pairs or :class:`Frame` objects; float images in
@@ -97,13 +104,19 @@ def _iter_file(cap: cv2.VideoCapture, name: str) -> Iterator[Frame]:
     try:
         index = 0
         t_prev = -np.inf
+        t0 = None
         while True:
             ok, image = cap.read()
             if not ok:
                 break
             t = cap.get(cv2.CAP_PROP_POS_MSEC) / 1000.0
+            if t0 is None and np.isfinite(t):
+                t0 = t
+            t = t - t0 if t0 is not None else np.nan
             if not np.isfinite(t) or t <= t_prev:
                 t = (t_prev + dt) if index else 0.0
+            elif index:
+                dt = t - t_prev
             t_prev = t
             yield Frame(index, t, image)
             index += 1

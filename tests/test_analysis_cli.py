@@ -54,7 +54,7 @@ def test_all_outputs(grid, tmp_path, capsys):
     files = {k: tmp_path / f"x.{e}" for k, e in (("out", "csv"), ("plot", "png"), ("overlay", "jpg"), ("json", "json"))}
     rc, out, err = cli(["extract", str(grid), *sum(([f"--{k}", str(v)] for k, v in files.items()), [])], capsys)
     assert rc == 0, err
-    assert "auto" in out and "threshold" in out and "wrote" in out
+    assert "auto" in out and "method    lips" in out and "wrote" in out
     assert err == ""  # not a terminal: no progress line, and no warnings
     with open(files["out"], newline="") as fh:
         rows = list(csv.DictReader(fh))
@@ -77,7 +77,7 @@ def test_all_outputs(grid, tmp_path, capsys):
 def test_given_box_fixed_threshold_and_progress(grid, tmp_path, capsys):
     out = tmp_path / "c.csv"
     rc, stdout, err = cli(
-        ["extract", str(grid), "--box", "135,197,48,44", "--threshold", "70", "--teeth", "--hull",
+        ["extract", str(grid), "--box", "135,197,48,44", "--method", "threshold", "--threshold", "70", "--teeth", "--hull",
          "--out", str(out), "--progress"], capsys)
     assert rc == 0, err
     assert "frames" in err and "75/75" in err  # the progress line
@@ -88,7 +88,7 @@ def test_given_box_fixed_threshold_and_progress(grid, tmp_path, capsys):
 def test_help_explains_every_option(capsys):
     rc, out, _ = cli(["extract", "--help"], capsys)
     assert rc == 0
-    for opt in ("--box", "--threshold", "--teeth", "--hull", "--out", "--plot", "--overlay", "--json",
+    for opt in ("--box", "--method", "--threshold", "--teeth", "--hull", "--out", "--plot", "--overlay", "--json",
                 "--progress", "--no-progress", "--work-width", "--min-area", "--no-mouth-check"):
         assert opt in out
     assert "automatic threshold" in out and "auto box" in out

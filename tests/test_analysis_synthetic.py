@@ -53,6 +53,9 @@ def extent(mask: np.ndarray) -> tuple[int, int, int]:
 
 
 def run(img: np.ndarray, box: Box, **kw):
+    """The paper's threshold method on one drawn frame (the lips method needs rest frames: see
+    test_analysis_lips.py)."""
+    kw.setdefault("method", "threshold")
     kw.setdefault("threshold", THR)
     kw.setdefault("work_width", None)
     return extract([img], box=box, **kw)
@@ -179,7 +182,7 @@ def test_canonical_work_width_keeps_metrics(w):
     cx, cy = centre(box)
     m = draw(img, lambda c, v: cv2.ellipse(c, (cx, cy), (int(0.3 * w), int(0.1 * w)), 0, 0, 360, v, -1), CAVITY)
     area, width, height = extent(m)
-    c = extract([img], box=box, threshold=THR)
+    c = extract([img], box=box, method="threshold", threshold=THR)
     k = w // 200
     assert c.info["shrink_factor"] == k
     assert c.info["kernel"] == 3
@@ -242,7 +245,7 @@ def _sequence(w: int, n_closed: int, n_open: int, line: bool = True):
 
 def test_auto_threshold_separates_closed_and_open_frames():
     frames, box = _sequence(200, 12, 12)
-    c = extract(frames, box=box, fps=60)
+    c = extract(frames, box=box, fps=60, method="threshold")
     assert c.info["threshold_rule"].startswith("midpoint")
     assert (c.count[:12] == 0).all()
     assert (c.count[12:] == 1).all()
@@ -252,7 +255,7 @@ def test_auto_threshold_separates_closed_and_open_frames():
 
 def test_auto_threshold_without_open_frames_finds_nothing():
     frames, box = _sequence(200, 10, 0)
-    c = extract(frames, box=box)
+    c = extract(frames, box=box, method="threshold")
     assert (c.count == 0).all()
     assert c.info["threshold_rule"].startswith("no open frame")
 
@@ -288,20 +291,24 @@ def test_rgb_and_float_frames():
 
 def test_timestamps_from_pairs_and_bad_frames():
     img, box = scene(60)
-    c = extract([(0.0, img), (0.1, img), (0.35, img)], box=box, threshold=THR)
+    c = extract([(0.0, img), (0.1, img), (0.35, img)], box=box, method="threshold", threshold=THR)
     assert c.t.tolist() == [0.0, 0.1, 0.35]
     with pytest.raises(AnalysisError, match="timestamps must increase"):
-        extract([(0.0, img), (0.0, img)], box=box, threshold=THR)
+        extract([(0.0, img), (0.0, img)], box=box, method="threshold", threshold=THR)
     with pytest.raises(AnalysisError, match="no frames"):
-        extract([], box=box, threshold=THR)
+        extract([], box=box, method="threshold", threshold=THR)
     with pytest.raises(AnalysisError, match="shape"):
-        extract([np.zeros((4, 4, 2), np.uint8)], box=(0, 0, 4, 4), threshold=THR)
+        extract([np.zeros((4, 4, 2), np.uint8)], box=(0, 0, 4, 4), method="threshold", threshold=THR)
     with pytest.raises(AnalysisError, match="outside"):
-        extract([img], box=(0, 0, img.shape[1] + 1, 10), threshold=THR)
+        extract([img], box=(0, 0, img.shape[1] + 1, 10), method="threshold", threshold=THR)
     with pytest.raises(AnalysisError, match="is 10x10, the first"):
-        extract([img, np.zeros((10, 10, 3), np.uint8)], box=box, threshold=THR)
+        extract([img, np.zeros((10, 10, 3), np.uint8)], box=box, method="threshold", threshold=THR)
     with pytest.raises(AnalysisError, match="threshold"):
-        extract([img], box=box, threshold=0)
+        extract([img], box=box, method="threshold", threshold=0)
+    with pytest.raises(AnalysisError, match="needs method='threshold'"):
+        extract([img], box=box, threshold=THR)
+    with pytest.raises(AnalysisError, match="method must be"):
+        extract([img], box=box, method="dark")
 
 
 @pytest.mark.parametrize("shape,k", [((45, 50), 3), ((44, 79), 3), ((30, 20), 5), ((60, 200), 3)])
