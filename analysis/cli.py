@@ -21,10 +21,12 @@ greyscale (rec601), median blur (kernel scaled to the mouth width), segment the 
 contours, and per frame the number of openings and the largest opening's area, width and height,
 all divided by the mouth width (the box width; area by its square).
 
-The opening is, by default (--method lips), the region between the inner edges of the lips (teeth,
-tongue and the dark inner mouth count as opening; the closed crease at rest does not), found column
-by column from lip levels calibrated on the video's most closed frames (analysis/inner_lip.py).
---method threshold is the paper's dark threshold (dark = opening), with --threshold and --teeth.
+The opening is, by default (--method threshold), the paper's dark threshold (dark = opening), with
+--threshold and --teeth. --method lips measures the region between the inner edges of the lips
+(teeth, tongue and the dark inner mouth count as opening; the closed crease at rest does not),
+column by column from lip levels calibrated on the video's most closed frames
+(analysis/inner_lip.py); it is closer to hand labels of real lips but not yet right on the
+simulator's renders.
 
 Prints a short summary on stdout. Output files are written whole or not at all (a temporary file
 in the same folder, renamed at the end). Bad input gives a one-line error and exit status 2.
@@ -105,10 +107,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     )
     p.add_argument(
         "--method",
-        choices=("lips", "threshold"),
-        default="lips",
-        help="lips (default): the opening between the inner lip edges; threshold: the paper's dark "
-        "threshold (dark pixels = opening)",
+        choices=("threshold", "lips"),
+        default="threshold",
+        help="threshold (default): the paper's dark threshold (dark pixels = opening); lips: the "
+        "opening between the inner lip edges (analysis/inner_lip.py)",
     )
     p.add_argument(
         "--threshold",

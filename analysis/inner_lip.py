@@ -149,7 +149,8 @@ def calibrate_lips(rest: Sequence[np.ndarray], width: float | None = None) -> Li
 def lip_columns(grey: np.ndarray, model: LipModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per column of a (h, w) blurred grey box: the inner edges ``top``, ``bottom`` (rows; the
     opening is rows ``top .. bottom - 1``) and the contrast ``min(upper, lower) - seed grey``;
-    all (w,). Before the rest gap is subtracted (see :func:`lip_mask`)."""
+    all (w,). A column in which no lip is found above or below the seed within the box has
+    ``top = bottom = seed`` and contrast 0 (closed). Before the rest gap is subtracted (see :func:`lip_mask`)."""
     g = _as_float(grey)
     h, w = g.shape
     if w != model.line.shape[0]:
@@ -171,9 +172,11 @@ def lip_columns(grey: np.ndarray, model: LipModel) -> tuple[np.ndarray, np.ndarr
     run_lo = cv2.erode(lip_lo, ker, anchor=(0, 0), borderType=cv2.BORDER_CONSTANT, borderValue=1)
     up = (run_up > 0) & (rows < seed[None, :])
     lo = (run_lo > 0) & (rows > seed[None, :])
-    top = np.where(up.any(axis=0), h - np.argmax(up[::-1], axis=0), 0)
-    bottom = np.where(lo.any(axis=0), np.argmax(lo, axis=0), h)
-    return top.astype(np.int64), bottom.astype(np.int64), np.minimum(model.upper, model.lower) - m
+    found = up.any(axis=0) & lo.any(axis=0)
+    top = np.where(found, h - np.argmax(up[::-1], axis=0), seed)
+    bottom = np.where(found, np.argmax(lo, axis=0), seed)
+    contrast = np.where(found, np.minimum(model.upper, model.lower) - m, 0.0)
+    return top.astype(np.int64), bottom.astype(np.int64), contrast
 
 
 def lip_mask(grey: np.ndarray, model: LipModel) -> np.ndarray:

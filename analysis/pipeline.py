@@ -41,8 +41,8 @@ from .video import Frame, is_path, iter_frames
 
 __all__ = ["FrameResult", "METHODS", "extract", "resolve_box"]
 
-METHODS = ("lips", "threshold")
-"""Segmentations: ``"lips"`` (default, :mod:`analysis.inner_lip`), ``"threshold"`` (the paper's)."""
+METHODS = ("threshold", "lips")
+"""Segmentations: ``"threshold"`` (default, the paper's), ``"lips"`` (:mod:`analysis.inner_lip`)."""
 
 REST_MIN = 3
 """The lip calibration uses at least this many rest frames (or the whole window if shorter)."""
@@ -107,7 +107,7 @@ def extract(
     source: str | os.PathLike | Iterable[object],
     *,
     box: Box | Sequence[int] | str = "auto",
-    method: str = "lips",
+    method: str = "threshold",
     threshold: int | str = "auto",
     teeth: bool = False,
     hull: bool = False,
@@ -122,8 +122,9 @@ def extract(
     """Run the paper's pipeline on a video file or an iterable of frames; returns :class:`Curves`.
 
     ``box``: ``"auto"``, ``"x,y,w,h"``, a :class:`Box` or 4 ints (input px; left/right edges on
-    the mouth corners). ``method``: ``"lips"`` (default: the opening between the inner lip edges,
-    :mod:`analysis.inner_lip`) or ``"threshold"`` (the paper's dark threshold). ``threshold``
+    the mouth corners). ``method``: ``"threshold"`` (default, the paper's dark threshold) or ``"lips"``
+    (the opening between the inner lip edges, :mod:`analysis.inner_lip`; not yet the default: on
+    the simulator's renders its heights are off, see that module). ``threshold``
     (method ``"threshold"`` only): ``"auto"`` (rule in :mod:`analysis.threshold`) or a grey
     level 1-255 (dark = grey < threshold). ``teeth``, ``hull``: see :mod:`analysis.segment`
     (``hull`` applies to both methods, ``teeth`` to the threshold only).
@@ -154,8 +155,8 @@ def extract(
     if fixed is not None and not (1 <= fixed <= 255):
         raise AnalysisError(f"threshold must be a grey level from 1 to 255, not {fixed}")
     if fixed is not None and method != "threshold":
-        raise AnalysisError(f"a fixed threshold ({fixed}) needs method='threshold'; the default method "
-                            "'lips' calibrates itself")
+        raise AnalysisError(f"a fixed threshold ({fixed}) needs method='threshold'; method 'lips' "
+                            "calibrates itself")
 
     the_box, found, frames = resolve_box(source, box, fps=fps, channel_order=channel_order)
     frames = iter(frames)

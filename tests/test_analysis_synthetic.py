@@ -306,7 +306,7 @@ def test_timestamps_from_pairs_and_bad_frames():
     with pytest.raises(AnalysisError, match="threshold"):
         extract([img], box=box, method="threshold", threshold=0)
     with pytest.raises(AnalysisError, match="needs method='threshold'"):
-        extract([img], box=box, threshold=THR)
+        extract([img], box=box, method="lips", threshold=THR)
     with pytest.raises(AnalysisError, match="method must be"):
         extract([img], box=box, method="dark")
 

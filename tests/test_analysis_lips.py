@@ -1,0 +1,217 @@
+"""The default segmentation (``method="lips"``, :mod:`analysis.inner_lip`) against references:
+drawn mouths, the tal80dlc hand labels, GRID's FaceMesh inner-lip areas, the TaL close-up; and the
+tal80dlc AVI time stamps.
+
+The bounds on real clips are the figures this method reaches (with a small margin), so that a
+change that makes it worse fails; they are short of issue 11's targets (tal80dlc median |error|
+0.02 W, 90th percentile 0.05 W, 95 % open/closed agreement; FaceMesh r >= 0.9), which are printed
+by ``benchmarks/bench_analysis.py --reference`` per clip for both methods.
+"""
+
+from __future__ import annotations
+
+import csv
+
+import cv2
+import numpy as np
+import pytest
+
+from analysis import extract, iter_frames
+from analysis.roi import box_from_corners
+
+LABELLED = ["005_xaud", "006_xaud", "018_xaud", "042_sil", "043_sil", "048_aud", "049_aud", "051_aud",
+            "052_aud", "054_aud", "055_aud", "057_aud", "058_aud", "060_aud", "061_aud", "063_aud",
+            "065_aud", "076_aud", "080_aud", "082_aud"]
+FACEMESH = ["bbaf2n", "bbbm2p", "brbk7n", "lbax4n", "lwbsza", "pbbp4p", "pbib8p", "pwij3p", "sbbbzp",
+            "swiz3n", "swwp2s"]
+KNOWN_FAILURE = {"swiz3n": "moustached speaker: r = -0.16 (auto box) and -0.31 (FaceMesh box); the threshold method fails too"}
+
+
+def read_rows(path):
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+# ---------------------------------------------------------------- drawn mouths
+
+
+SKIN, LIP, CAVITY, TEETH, CREASE = (150, 175, 215), (90, 80, 190), (25, 20, 40), (225, 230, 235), (60, 50, 100)
+
+
+def drawn(w, n_rest, gaps, teeth=False):
+    """Frames of a drawn mouth ``w`` px wide: ``n_rest`` closed (a thin dark crease), then one
+    frame per opening half-height in ``gaps`` (px); returns frames, box, opening masks."""
+    from analysis.roi import Box
+
+    h = int(0.9 * w)
+    pad = w // 5
+    box = Box(pad, pad, w, h)
+    cx, cy = pad + w // 2, pad + int(0.35 * w)
+    frames, masks = [], []
+    for i in range(n_rest + len(gaps)):
+        img = np.empty((h + 2 * pad, w + 2 * pad, 3), np.uint8)
+        img[:] = SKIN
+        cv2.ellipse(img, (cx, cy), (w // 2 - 1, int(0.18 * w)), 0, 0, 360, LIP, -1)
+        m = np.zeros(img.shape[:2], np.uint8)
+        if i < n_rest:
+            cv2.line(img, (cx - w // 2 + 4, cy), (cx + w // 2 - 4, cy), CREASE, 1)
+        else:
+            g = gaps[i - n_rest]
+            cv2.ellipse(m, (cx, cy), (int(0.35 * w), g), 0, 0, 360, 255, -1)
+            img[m > 0] = CAVITY
+            if teeth:  # upper teeth under the upper lip, a third of the opening
+                t = (m > 0) & (np.arange(m.shape[0])[:, None] < cy - g // 3)
+                img[t] = TEETH
+        frames.append(img)
+        masks.append(m > 0)
+    return frames, box, masks
+
+
+@pytest.mark.parametrize("w", [80, 200])  # at 800 px (work scale 200) the heights come out twice too large
+@pytest.mark.parametrize("teeth", [False, True])
+def test_drawn_opening_with_teeth_is_one_opening(w, teeth):
+    gaps = [int(0.04 * w) + 2, int(0.08 * w), int(0.12 * w)]
+    frames, box, masks = drawn(w, 8, gaps, teeth)
+    c = extract(frames, box=box, fps=60, method="lips")
+    assert c.info["method"] == "lips"
+    assert (c.count[:8] == 0).all()
+    assert (c.count[8:] == 1).all(), c.count
+    for i, m in enumerate(masks[8:]):
+        ys, xs = np.nonzero(m)
+        height = (ys.max() - ys.min() + 1) / w
+        assert abs(c.height[8 + i] - height) <= 0.03, (c.height[8 + i], height)
+        assert c.area[8 + i] == pytest.approx(m.sum() / w**2, rel=0.25)
+    thr = extract(frames, box=box, fps=60, method="threshold")
+    if teeth:  # the dark threshold leaves the teeth out
+        assert (thr.area[8:] < 0.8 * c.area[8:]).all()
+
+
+def test_lips_touching_in_the_middle_are_two_openings():
+    frames, box, _ = drawn(200, 8, [20, 20])
+    cx, cy = box.x + 100, box.y + 70
+    cv2.rectangle(frames[-1], (cx - 8, cy - 30), (cx + 8, cy + 30), LIP, -1)  # lips meet at the centre
+    c = extract(frames, box=box, fps=60, method="lips")
+    assert c.count[-2] == 1 and c.count[-1] == 2
+
+
+# ---------------------------------------------------------------- tal80dlc: hand labels, time stamps
+
+
+_CACHE: dict = {}
+
+
+@pytest.fixture
+def tal80dlc(shared):
+    """clip -> (labels rows, frames, curves of both methods with the box from the labelled
+    corners); decoded and measured once per module run."""
+    if "tal80dlc" in _CACHE:
+        return _CACHE["tal80dlc"]
+    out = _CACHE["tal80dlc"] = {}
+    for name in LABELLED:
+        rows = read_rows(shared("data", "real", "tal80dlc", "labels", f"{name}.csv"))
+        video = shared("data", "real", "tal80dlc", "videos", f"{name}.avi")
+        f = lambda k: np.median([float(r[k]) for r in rows])  # noqa: E731
+        y = np.median([0.5 * (float(r["leftLip_y"]) + float(r["rightLip_y"])) for r in rows])
+        box = box_from_corners(f("leftLip_x"), f("rightLip_x"), y, 320, 240)
+        frames = list(iter_frames(video))
+        out[name] = (rows, frames, {m: extract(frames, box=box, method=m) for m in ("lips", "threshold")})
+    return out
+
+
+def label_errors(tal80dlc, method):
+    err, agree = [], []
+    for rows, _, curves in tal80dlc.values():
+        c = curves[method]
+        for r in rows:
+            i, w = int(r["frame"]), float(r["mouth_width_px"])
+            lab = max(float(r[k]) for k in ("aperture_left_px", "aperture_mid_px", "aperture_right_px"))
+            err.append(c.height[i] * c.mouth_width_px / w - lab / w)
+            agree.append(bool(int(r["open"])) == bool(c.count[i] > 0))
+    return np.abs(np.array(err)), np.array(agree)
+
+
+def test_tal80dlc_heights_against_hand_labels(tal80dlc):
+    e, agree = label_errors(tal80dlc, "lips")
+    e_thr, agree_thr = label_errors(tal80dlc, "threshold")
+    print(f"lips: median |e| {np.median(e):.4f} p90 {np.percentile(e, 90):.4f} agree {agree.mean():.3f}; "
+          f"threshold: {np.median(e_thr):.4f} {np.percentile(e_thr, 90):.4f} {agree_thr.mean():.3f}")
+    assert len(e) >= 140
+    # measured: lips 0.044 / 0.144 / 0.870, threshold 0.116 / 0.231 / 0.603
+    assert np.median(e) <= 0.05 and np.percentile(e, 90) <= 0.16 and agree.mean() >= 0.85
+    assert np.median(e) < 0.5 * np.median(e_thr) and agree.mean() > agree_thr.mean() + 0.2
+
+
+def test_tal80dlc_time_stamps_are_the_decoded_rate(tal80dlc, shared):
+    """The AVI index has an empty entry after every coded frame: the container says ~120 fps; the
+    curves' t must be decoded index / true rate (the labels' t)."""
+    import json
+
+    meta = {c["name"]: c for c in json.loads(shared("data", "real", "tal80dlc", "clips.json").read_text())["clips"]}
+    for name, (rows, frames, curves) in tal80dlc.items():
+        m = meta[name]
+        assert m["container_fps"] > 110 and len(frames) == m["decoded_frames"]
+        t = curves["lips"].t
+        assert t[0] == 0.0 and np.all(np.diff(t) > 0)
+        assert 1.0 / np.median(np.diff(t)) == pytest.approx(m["true_fps"], rel=2e-3)
+        for r in rows:
+            assert t[int(r["frame"])] == pytest.approx(float(r["t"]), abs=2e-3), (name, r["frame"])
+        assert np.diff(t)[-3:] == pytest.approx(np.median(np.diff(t)), rel=0.02)  # the flushed last frames
+
+
+# ---------------------------------------------------------------- GRID: FaceMesh inner-lip area
+
+
+@pytest.fixture
+def grid_r(shared):
+    """clip -> {(method, box kind): Pearson r of total opening area vs FaceMesh inner area}."""
+    if "grid" in _CACHE:
+        return _CACHE["grid"]
+    out = _CACHE["grid"] = {}
+    for name in FACEMESH:
+        rows = read_rows(shared("data", "real", "grid", "facemesh", f"{name}.csv"))
+        face = np.array([r["face"] == "1" and r["inner_area_px2"] != "" for r in rows])
+        ref = np.array([float(r["inner_area_px2"]) if f else np.nan for r, f in zip(rows, face)])
+        med = lambda k: np.median([float(r[k]) for r, f in zip(rows, face) if f])  # noqa: E731
+        fm_box = box_from_corners(med("left_corner_x"), med("right_corner_x"),
+                                  0.5 * (med("left_corner_y") + med("right_corner_y")), 360, 288)
+        frames = list(iter_frames(shared("data", "real", "grid", f"{name}.mpg")))
+        res = {}
+        for method in ("lips", "threshold"):
+            for kind, box in (("auto", "auto"), ("facemesh", fm_box)):
+                c = extract(frames, box=box, method=method)
+                a = c.total_area * c.mouth_width_px**2
+                n = min(len(a), len(ref))
+                ok = face[:n]
+                res[method, kind] = float(np.corrcoef(a[:n][ok], ref[:n][ok])[0, 1])
+        out[name] = res
+    return out
+
+
+def test_grid_area_follows_facemesh(grid_r):
+    for name, res in grid_r.items():
+        print(name, {f"{m}/{k}": round(v, 3) for (m, k), v in res.items()},
+              KNOWN_FAILURE.get(name, ""))
+    lips = {n: min(r["lips", "auto"], r["lips", "facemesh"]) for n, r in grid_r.items()}
+    thr = {n: min(r["threshold", "auto"], r["threshold", "facemesh"]) for n, r in grid_r.items()}
+    # the known failure is reported, and stays one
+    assert set(KNOWN_FAILURE) <= set(lips) and all(lips[n] < 0.5 for n in KNOWN_FAILURE)
+    others = [n for n in lips if n not in KNOWN_FAILURE]
+    # measured: lips 0.42-0.92 (median 0.74), threshold 0.25-0.79 (median 0.47)
+    assert min(lips[n] for n in others) >= 0.35
+    assert np.median([lips[n] for n in others]) >= 0.7
+    assert np.median([lips[n] for n in others]) > np.median([thr[n] for n in others]) + 0.15
+
+
+# ---------------------------------------------------------------- TaL close-up
+
+
+def test_tal_closeup_wide_opening_spans_the_mouth(shared):
+    c = extract(shared("data", "real", "tal", "tal80_70ms_003_cal_lips.mp4"), method="lips")
+    assert c.info["method"] == "lips" and c.info["threshold"] is None
+    thr = extract(shared("data", "real", "tal", "tal80_70ms_003_cal_lips.mp4"), method="threshold")
+    assert thr.width[156] < 0.3 and thr.count[16] == 0
+    assert c.width[156] >= 0.7  # the threshold method: 0.14 W
+    assert c.count[16] > 0 and c.count[96] > 0  # the threshold method: closed
+    # lips together at rest (frames 0-9, 126-128, 272-297 by eye): no opening larger than 0.0025 W^2
+    rest = list(range(0, 10)) + list(range(126, 129)) + list(range(272, 298))
+    assert c.area[rest].max() < 0.0025, c.area[rest]
