@@ -1,4 +1,4 @@
-"""The opening between the lips, column by column: the default segmentation (``method="lips"``).
+"""The opening between the lips, column by column (``method="lips"``; not yet the default).
 
 The paper's dark threshold (:mod:`analysis.segment`, ``method="threshold"``) outlines the darkest
 pockets of a real open mouth -- the shadow at the corners, the strip above the teeth -- and misses
@@ -26,8 +26,9 @@ Per frame and column ``x``:
    ``lower - ALPHA (lower - m)``;
 3. the inner edge of each lip is where, walking out from the seed, the first run of ``RUN`` W of
    lip pixels starts; the gap is ``bottom - top - rest_gap``;
-4. the column is open when the lips are darker... i.e. when ``min(upper, lower) - m >= MIN_CONTRAST``
-   grey levels and its gap is at least ``MIN_GAP`` W, and not within ``EDGE`` W of the box's sides.
+4. the column is open when the seed is at least ``MIN_CONTRAST`` grey levels darker than both lip
+   levels, a lip was found on both sides, its gap is at least ``MIN_GAP`` W, and it is not within
+   ``EDGE`` W of the box's sides.
 
 The open columns' intervals form the opening mask, measured like the threshold's mask (top-level
 contours, specks dropped, :mod:`analysis.metrics`): lips touching between two open stretches give
@@ -41,16 +42,21 @@ figures of both methods):
 =====================================================  ==========  =======  =====  ==========
 candidate                                               median|e|   p90|e|   bias   open/closed
 =====================================================  ==========  =======  =====  ==========
-dark threshold (the paper's, automatic)                 see bench
-walk from the seed, lip levels from rest frames (this)  0.048       0.14     -0.03  0.80-0.82
+dark threshold (the paper's, automatic; pipeline)       0.116       0.231    -0.12  0.60
+walk from the seed, lip levels from rest frames (this)  0.044       0.144    -0.03  0.87
 per-column shift of the rest lips' profile (NCC)        0.050       0.21     +0.00  0.82
 strongest vertical gradients around the seed            0.060       0.17     +0.01  0.76
 =====================================================  ==========  =======  =====  ==========
 
-None of them reaches the issue's target (median 0.02, p90 0.05, 95 % agreement); the walk has the
-smallest spread and errs on the safe side (it stops early at a tongue or a shadow inside the mouth,
-never runs into the skin), needs no texture, and works on the simulator's renders (a uniform dark
-cavity between uniform lips, where it reduces to a half-contrast threshold per column).
+(The last two were prototypes outside the pipeline, median-filtered column gaps, not kept.) The
+walk has the smallest spread and errs low (it stops early at a tongue or a shadow inside the
+mouth rather than running into the skin). On GRID (colour, ~45 px mouths) its total area follows
+FaceMesh's inner-lip area at r = 0.42-0.92 (auto box; the threshold 0.25-0.79), the moustached
+speaker swiz3n failing with both (r < 0). None of this reaches issue 11's targets (tal80dlc median
+0.02 W, p90 0.05 W, 95 % agreement; FaceMesh r >= 0.9), and two faults keep it from being the
+default: on the simulator's renders its heights are off by up to 0.16 W (the render scenario
+tests fail), and on drawn mouths 800 px wide (work scale 200 px, a 1 px crease) the heights come
+out about twice too large. Colour is not used yet (grey only).
 """
 
 from __future__ import annotations
