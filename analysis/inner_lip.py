@@ -80,6 +80,12 @@ SEARCH_UP = 0.10
 SEARCH_DOWN = 0.30
 ALPHA = 0.5
 TEETH = 25.0
+TEETH_LOW = 1e9
+HUE_FRAC = 0.5
+HUE_EXTENT = 0.5
+HUE_SEED = 0.3
+REST_Q = 50.0
+MIN_RUN = 0.03
 RUN = 0.02
 MIN_CONTRAST = 10.0
 MIN_GAP = 0.01
@@ -98,6 +104,10 @@ class LipModel:
     lower: np.ndarray
     rest_gap: float
     width: float
+    hue_upper: np.ndarray | None = None
+    hue_lower: np.ndarray | None = None
+    hue_skin: float = 0.0
+    rest_gaps: np.ndarray | None = None
 
     def as_dict(self) -> dict:
         return {
@@ -105,6 +115,9 @@ class LipModel:
             "upper_lip_level": float(np.median(self.upper)),
             "lower_lip_level": float(np.median(self.lower)),
             "rest_gap_px": float(self.rest_gap),
+            "colour": self.hue_upper is not None,
+            "lip_hue": float(np.median(self.hue_upper)) if self.hue_upper is not None else None,
+            "skin_hue": float(self.hue_skin) if self.hue_upper is not None else None,
         }
 
 
@@ -122,7 +135,17 @@ def _levels(med: np.ndarray, line: np.ndarray, sign: int, near: int, far: int) -
     return np.median(np.stack([med[r, cols] for r in rows]), axis=0)
 
 
-def calibrate_lips(rest: Sequence[np.ndarray], width: float | None = None) -> LipModel:
+def pseudo_hue(bgr: np.ndarray) -> np.ndarray:
+    """(h, w, 3) BGR uint8 -> (h, w) uint8 pseudo-hue ``255 R / (R + G)``: lips redder than skin,
+    teeth and the grey inner mouth less red than both."""
+    b = np.asarray(bgr)
+    r = b[..., 2].astype(np.float32)
+    g = b[..., 1].astype(np.float32)
+    return np.clip(255.0 * r / (r + g + 1.0), 0, 255).astype(np.uint8)
+
+
+def calibrate_lips(rest: Sequence[np.ndarray], width: float | None = None,
+                   hues: Sequence[np.ndarray] | None = None) -> LipModel:
     """The lip model from rest frames: (h, w) blurred grey boxes at the work scale (at least one).
 
     ``width``: the mouth width in the same pixels (default the image width)."""
@@ -135,7 +158,10 @@ def calibrate_lips(rest: Sequence[np.ndarray], width: float | None = None) -> Li
     lo, hi = int(max(0, y0 - LINE_SEARCH * width)), int(min(h, y0 + LINE_SEARCH * width + 1))
     if hi - lo < 2:
         raise AnalysisError(f"the box ({w}x{h} work px) is too short to hold the mouth line")
-    line = lo + np.argmin(med[lo:hi], axis=0)
+    # darkest row; among (nearly) equally dark rows the one nearest the box's mouth row (a crease
+    # thinner than the median kernel leaves a flat lip band)
+    rr = np.arange(lo, hi, dtype=np.float32)[:, None]
+    line = lo + np.argmin(med[lo:hi] + 0.01 * np.abs(rr - y0), axis=0)
     k = max(3, int(round(0.05 * width)) | 1)
     if w >= k:
         line = np.rint(cv2.medianBlur(line.astype(np.float32).reshape(1, -1), min(k, 5))).ravel()
@@ -143,16 +169,30 @@ def calibrate_lips(rest: Sequence[np.ndarray], width: float | None = None) -> Li
     near, far = max(1, int(round(LIP_NEAR * width))), max(2, int(round(LIP_FAR * width)))
     upper = _levels(med, line, -1, near, far).astype(np.float32)
     lower = _levels(med, line, +1, near, far).astype(np.float32)
-    model = LipModel(line.astype(np.int64), upper, lower, 0.0, width)
+    hu = hl = None
+    skin = 0.0
+    if hues is not None and len(hues):
+        hm = np.median(np.stack([_as_float(x) for x in hues]), axis=0)
+        hu = _levels(hm, line, -1, near, far).astype(np.float32)
+        hl = _levels(hm, line, +1, near, far).astype(np.float32)
+        c0, c1 = w // 4, max(w // 4 + 1, 3 * w // 4)
+        top = hm[: max(1, int(round(0.05 * width))), c0:c1]
+        skin = float(np.median(top))
+    model = LipModel(line.astype(np.int64), upper, lower, 0.0, width, hu, hl, skin)
     gaps = []
-    for g in rest:
-        top, bottom, _ = lip_columns(g, model)
+    for i, g in enumerate(rest):
+        top, bottom, _ = lip_columns(g, model, None if hu is None else hues[i])
         gaps.append(bottom - top)
-    gaps = np.stack(gaps)[:, w // 4 : max(w // 4 + 1, 3 * w // 4)]
-    return LipModel(model.line, upper, lower, float(np.median(gaps)), width)
+    gaps = np.stack(gaps)
+    mid = float(np.median(gaps[:, w // 4 : max(w // 4 + 1, 3 * w // 4)]))
+    # per column: the crease is thicker towards the corners; a column's rest gap is the larger of
+    # its own (REST_Q percentile over the rest frames) and the middle half's median
+    per = np.percentile(gaps, REST_Q, axis=0).astype(np.float32)
+    per = np.maximum(per, mid)
+    return LipModel(model.line, upper, lower, mid, width, hu, hl, skin, per)
 
 
-def lip_columns(grey: np.ndarray, model: LipModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def lip_columns(grey: np.ndarray, model: LipModel, hue: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per column of a (h, w) blurred grey box: the inner edges ``top``, ``bottom`` (rows; the
     opening is rows ``top .. bottom - 1``) and the contrast ``min(upper, lower) - seed grey``;
     all (w,). A column in which no lip is found above or below the seed within the box has
@@ -165,12 +205,23 @@ def lip_columns(grey: np.ndarray, model: LipModel) -> tuple[np.ndarray, np.ndarr
     rows = np.arange(h)[:, None]
     line = model.line[None, :]
     band = (rows >= line - SEARCH_UP * W) & (rows <= line + SEARCH_DOWN * W)
-    seed = np.argmin(np.where(band, g, np.float32(1e9)), axis=0)
-    m = g[seed, np.arange(w)]
+    cols = np.arange(w)
+    dark = np.argmin(np.where(band, g, np.float32(1e9)), axis=0)
+    m = g[dark, cols]
     t_up = model.upper - ALPHA * (model.upper - m)
     t_lo = model.lower - ALPHA * (model.lower - m)
-    lip_up = ((g >= t_up) & (g <= model.upper + TEETH)).astype(np.uint8)
-    lip_lo = (g >= t_lo).astype(np.uint8)
+    lip_up = (g >= t_up) & (g <= model.upper + TEETH)
+    lip_lo = (g >= t_lo) & (g <= model.lower + TEETH_LOW)
+    contrast = np.minimum(model.upper, model.lower) - m
+    seed = dark
+    if hue is not None and model.hue_upper is not None:
+        hh = _as_float(hue)
+        span = np.maximum(1.0, np.minimum(model.hue_upper, model.hue_lower) - model.hue_skin)
+        hn = (hh - model.hue_skin) / span  # 1: lip hue, 0: skin, < 0: teeth, grey inner mouth
+        lip_up &= hn >= 1.0 - HUE_FRAC
+        lip_lo &= hn >= 1.0 - HUE_FRAC
+    lip_up = lip_up.astype(np.uint8)
+    lip_lo = lip_lo.astype(np.uint8)
     k = max(2, int(round(RUN * W)))
     ker = np.ones((k, 1), np.uint8)
     # a run of k lip pixels ending at row y (going up) / starting at row y (going down)
@@ -181,25 +232,42 @@ def lip_columns(grey: np.ndarray, model: LipModel) -> tuple[np.ndarray, np.ndarr
     found = up.any(axis=0) & lo.any(axis=0)
     top = np.where(found, h - np.argmax(up[::-1], axis=0), seed)
     bottom = np.where(found, np.argmax(lo, axis=0), seed)
-    contrast = np.where(found, np.minimum(model.upper, model.lower) - m, 0.0)
+    if hue is not None and model.hue_upper is not None:
+        # teeth or a grey inner mouth between the lips (hue well below the lips') make the column
+        # open even where nothing in it is darker than the lips
+        inside = (rows >= top[None, :]) & (rows < bottom[None, :])
+        hmin = np.where(inside, hn, np.float32(9.0)).min(axis=0)
+        contrast = np.maximum(contrast, np.where(hmin <= HUE_SEED, MIN_CONTRAST, 0.0))
+    contrast = np.where(found, contrast, 0.0)
     return top.astype(np.int64), bottom.astype(np.int64), contrast
 
 
-def lip_mask(grey: np.ndarray, model: LipModel) -> np.ndarray:
+def lip_mask(grey: np.ndarray, model: LipModel, hue: np.ndarray | None = None) -> np.ndarray:
     """The opening between the lips: (h, w) uint8, 255 inside (module rule)."""
-    top, bottom, contrast = lip_columns(grey, model)
+    top, bottom, contrast = lip_columns(grey, model, hue)
     h, w = np.shape(grey)
     W = model.width
-    gap = bottom - top - model.rest_gap
+    rg = model.rest_gaps if model.rest_gaps is not None else model.rest_gap
+    gap = bottom - top - rg
     is_open = (contrast >= MIN_CONTRAST) & (gap >= max(1.0, MIN_GAP * W))
+    if model.hue_upper is not None:
+        cu, cl = model.hue_upper - model.hue_skin, model.hue_lower - model.hue_skin
+        ref = max(1.0, float(np.percentile(np.minimum(cu, cl), 90)))
+        is_open &= np.minimum(cu, cl) >= HUE_EXTENT * ref
     e = int(EDGE * W)
     if e:
         is_open[:e] = False
         is_open[w - e :] = False
     # the rest gap is taken off symmetrically: half from each edge
-    half = 0.5 * model.rest_gap
+    half = 0.5 * rg
     t = np.ceil(top + half).astype(np.int64)
     b = np.floor(bottom - half).astype(np.int64)
+    if MIN_RUN > 0 and is_open.any():
+        # open stretches narrower than MIN_RUN W are noise (stubble, a speck of shadow)
+        d = np.diff(np.concatenate([[0], is_open.astype(np.int8), [0]]))
+        for a, b_ in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)):
+            if b_ - a < MIN_RUN * W:
+                is_open[a:b_] = False
     rows = np.arange(h)[:, None]
     inside = (rows >= t[None, :]) & (rows < b[None, :]) & is_open[None, :]
     return np.where(inside, 255, 0).astype(np.uint8)

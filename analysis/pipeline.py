@@ -21,7 +21,7 @@ import numpy as np
 from ._errors import AnalysisError
 from .autobox import SAMPLES, SCAN_FRAMES, SCAN_S, AutoBox, auto_box, find_mouth_box, sample_frames
 from .curves import Curves
-from .inner_lip import LipModel, calibrate_lips, lip_mask
+from .inner_lip import LipModel, calibrate_lips, lip_mask, pseudo_hue
 from .metrics import measure_openings
 from .presence import Reference, box_colour, is_visible, reference_colour
 from .roi import Box, parse_box
@@ -32,6 +32,7 @@ from .segment import (
     dark_mask,
     find_openings,
     make_segmentation,
+    median_blur,
     preprocess,
     shrink,
 )
@@ -43,6 +44,9 @@ __all__ = ["FrameResult", "METHODS", "extract", "resolve_box"]
 
 METHODS = ("threshold", "lips")
 """Segmentations: ``"threshold"`` (default, the paper's), ``"lips"`` (:mod:`analysis.inner_lip`)."""
+
+COLOUR_MIN = 4.0
+"""A box whose mean |R - G| (grey levels) exceeds this is colour video (hue used by ``lips``)."""
 
 REST_MIN = 3
 """The lip calibration uses at least this many rest frames (or the whole window if shorter)."""
@@ -167,6 +171,11 @@ def extract(
     the_box.check_inside(width, height)
     seg = make_segmentation(the_box, teeth=teeth, hull=hull, work_width=work_width, min_area=min_area)
     frames = itertools.chain([first], frames)
+    # colour video (lips by pseudo-hue, method "lips"): the box's channels differ
+    colour = False
+    if method == "lips" and first.image.ndim == 3 and first.image.shape[2] >= 3:
+        c0 = the_box.crop(first.image).astype(np.int16)
+        colour = bool(np.abs(c0[..., 2] - c0[..., 1]).mean() > COLOUR_MIN)
 
     rec_frame: list[int] = []
     rec_t: list[float] = []
@@ -183,7 +192,10 @@ def extract(
     def analyse(f: Frame, prep: tuple, thr: int, visible: bool, crop: np.ndarray | None) -> None:
         nonlocal state
         if visible:
-            mask = lip_mask(prep[0], lips) if lips is not None else dark_mask(prep[0], thr, prep[1])
+            if lips is not None:
+                mask = lip_mask(prep[0], lips, prep[2] if colour else None)
+            else:
+                mask = dark_mask(prep[0], thr, prep[1])
             contours = find_openings(mask, seg)
             ops = measure_openings(contours, seg.norm_width)
         else:
@@ -214,7 +226,10 @@ def extract(
                 f"frame {f.index} is {f.image.shape[1]}x{f.image.shape[0]}, the first was {width}x{height}"
             )
         c = the_box.crop(f.image)
-        return preprocess(c, seg), box_colour(c), (work_crop(c) if on_frame is not None else None)
+        prep = preprocess(c, seg)
+        if colour:
+            prep = (*prep, median_blur(pseudo_hue(shrink(c, seg)), seg.kernel))
+        return prep, box_colour(c), (work_crop(c) if on_frame is not None else None)
 
     # Calibration window (bounded): work-scale grey images, mean box colours, and work-scale
     # crops if on_frame wants them. With an auto box it starts at the box's first rest frame (a
@@ -249,7 +264,8 @@ def extract(
         # rest frames: the most closed tenth of the calibration window (highest dark levels)
         n_rest = int(min(len(seen), max(REST_MIN, len(seen) // 10)))
         order = np.argsort(-levels[:, 0], kind="stable")[:n_rest]
-        lips = calibrate_lips([seen[i][1][0] for i in order], seg.norm_width)
+        lips = calibrate_lips([seen[i][1][0] for i in order], seg.norm_width,
+                              [seen[i][1][2] for i in order] if colour else None)
     for f, prep, ycc, crop in buffered:
         analyse(f, prep, thr, gate(ycc), crop)
     buffered.clear()
