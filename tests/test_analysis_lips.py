@@ -83,7 +83,8 @@ def test_drawn_opening_with_teeth_is_one_opening(w, teeth):
         assert c.area[8 + i] == pytest.approx(m.sum() / w**2, rel=0.25)
     thr = extract(frames, box=box, fps=60, method="threshold")
     if teeth:  # the dark threshold leaves the teeth out
-        assert (thr.area[8:] < 0.85 * c.area[8:]).all()
+        true_area = np.array([m.sum() / w**2 for m in masks[8:]])
+        assert (thr.area[8:] < 0.85 * true_area).all()
 
 
 def test_lips_touching_in_the_middle_are_two_openings():
