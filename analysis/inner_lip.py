@@ -78,15 +78,18 @@ LIP_NEAR = 0.03
 LIP_FAR = 0.07
 SEARCH_UP = 0.10
 SEARCH_DOWN = 0.30
-ALPHA = 0.5
-TEETH = 25.0
+ALPHA = 0.35
+TEETH = 25
 TEETH_LOW = 1e9
 HUE_FRAC = 0.5
 HUE_EXTENT = 0.5
 HUE_SEED = 0.3
 REST_Q = 50.0
 MIN_RUN = 0.03
-RUN = 0.02
+TALL = 0.3
+SPREAD_Q = 90.0
+SPREAD_K = 0.5
+RUN = 0.03
 MIN_CONTRAST = 10.0
 MIN_GAP = 0.01
 EDGE = 0.03
@@ -108,6 +111,7 @@ class LipModel:
     hue_lower: np.ndarray | None = None
     hue_skin: float = 0.0
     rest_gaps: np.ndarray | None = None
+    rest_spread: np.ndarray | None = None
 
     def as_dict(self) -> dict:
         return {
@@ -189,7 +193,11 @@ def calibrate_lips(rest: Sequence[np.ndarray], width: float | None = None,
     # its own (REST_Q percentile over the rest frames) and the middle half's median
     per = np.percentile(gaps, REST_Q, axis=0).astype(np.float32)
     per = np.maximum(per, mid)
-    return LipModel(model.line, upper, lower, mid, width, hu, hl, skin, per)
+    spread = np.maximum(0.0, np.percentile(gaps, SPREAD_Q, axis=0) - per).astype(np.float32)
+    k = max(1, int(round(0.05 * width)) | 1)
+    if k > 1 and w >= k:
+        spread = cv2.blur(spread.reshape(1, -1), (k, 1)).ravel()
+    return LipModel(model.line, upper, lower, mid, width, hu, hl, skin, per, spread)
 
 
 def lip_columns(grey: np.ndarray, model: LipModel, hue: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -249,7 +257,10 @@ def lip_mask(grey: np.ndarray, model: LipModel, hue: np.ndarray | None = None) -
     W = model.width
     rg = model.rest_gaps if model.rest_gaps is not None else model.rest_gap
     gap = bottom - top - rg
-    is_open = (contrast >= MIN_CONTRAST) & (gap >= max(1.0, MIN_GAP * W))
+    need = max(1.0, MIN_GAP * W)
+    if model.rest_spread is not None:
+        need = need + SPREAD_K * model.rest_spread
+    is_open = (contrast >= MIN_CONTRAST) & (gap >= need)
     if model.hue_upper is not None:
         cu, cl = model.hue_upper - model.hue_skin, model.hue_lower - model.hue_skin
         ref = max(1.0, float(np.percentile(np.minimum(cu, cl), 90)))
@@ -266,7 +277,7 @@ def lip_mask(grey: np.ndarray, model: LipModel, hue: np.ndarray | None = None) -
         # open stretches narrower than MIN_RUN W are noise (stubble, a speck of shadow)
         d = np.diff(np.concatenate([[0], is_open.astype(np.int8), [0]]))
         for a, b_ in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)):
-            if b_ - a < MIN_RUN * W:
+            if b_ - a < MIN_RUN * W or b_ - a < TALL * gap[a:b_].max():
                 is_open[a:b_] = False
     rows = np.arange(h)[:, None]
     inside = (rows >= t[None, :]) & (rows < b[None, :]) & is_open[None, :]
