@@ -21,20 +21,21 @@ greyscale (rec601), median blur (kernel scaled to the mouth width), segment the 
 contours, and per frame the number of openings and the largest opening's area, width and height,
 all divided by the mouth width (the box width; area by its square).
 
-The opening is, by default (--method threshold), the paper's dark threshold (dark = opening), with
---threshold and --teeth. --method lips measures the region between the inner edges of the lips
-(teeth, tongue and the dark inner mouth count as opening; the closed crease at rest does not),
-column by column from lip levels calibrated on the video's most closed frames
-(analysis/inner_lip.py); it is closer to hand labels of real lips but not yet right on the
-simulator's renders.
+The opening is, by default (--method lips), the region between the inner edges of the lips:
+teeth, tongue and the dark inner mouth count as opening, the closed crease at rest does not; it is
+measured column by column from lip levels (grey, and on colour video the lips' pseudo-hue)
+calibrated on the video's most closed frames (analysis/inner_lip.py). --method threshold is the
+paper's dark threshold (dark = opening), with --threshold and --teeth; a fixed --threshold N
+without --method selects it.
 
 Prints a short summary on stdout. Output files are written whole or not at all (a temporary file
 in the same folder, renamed at the end). Bad input gives a one-line error and exit status 2.
 """
 
 _EPILOG = """\
-lip calibration (--method lips): the most closed tenth of the first 3 s (at most 180 frames; with
---box auto from its first rest frame) gives the mouth line and the grey levels of both lips.
+lip calibration (--method lips, default): the most closed tenth of the first 3 s (at most 180
+frames; with --box auto from its first rest frame) gives the mouth line, the grey levels of both
+lips and, on colour video, their pseudo-hue R/(R+G) against the skin's.
 
 automatic threshold (--method threshold): the first 3 s (at most 180 frames; with --box auto from its first rest frame)
 are calibration frames; T is the midpoint between how dark the box gets when the mouth is closed
@@ -107,10 +108,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     )
     p.add_argument(
         "--method",
-        choices=("threshold", "lips"),
-        default="threshold",
-        help="threshold (default): the paper's dark threshold (dark pixels = opening); lips: the "
-        "opening between the inner lip edges (analysis/inner_lip.py)",
+        choices=("lips", "threshold"),
+        default=None,
+        help="lips (default): the opening between the inner lip edges (analysis/inner_lip.py); "
+        "threshold: the paper's dark threshold (dark pixels = opening; the default when a fixed "
+        "--threshold N is given)",
     )
     p.add_argument(
         "--threshold",
@@ -248,8 +250,10 @@ def run_extract(args: argparse.Namespace) -> int:
               f"{ci['work_width']} px work width")
     else:
         lm = ci["lip_model"]
+        hue = (f"; colour: lip hue {lm['lip_hue']:.0f}, skin {lm['skin_hue']:.0f}" if lm.get("colour")
+               else "; greyscale")
         print(f"method    lips (inner lip edges; lip levels {lm['upper_lip_level']:.0f} upper, "
-              f"{lm['lower_lip_level']:.0f} lower, rest gap {lm['rest_gap_px']:.1f} px); kernel "
+              f"{lm['lower_lip_level']:.0f} lower, rest gap {lm['rest_gap_px']:.1f} px{hue}); kernel "
               f"{ci['kernel']} px at a {ci['work_width']} px work width")
     print(f"openings  in {open_frames}/{n} frames; max count {int(curves.count.max(initial=0))}; "
           f"max area {curves.area.max(initial=0):.4f} W^2; {len(curves.events)} merge/split events")

@@ -1,62 +1,74 @@
-"""The opening between the lips, column by column (``method="lips"``; not yet the default).
+"""The opening between the lips, column by column (``method="lips"``, the default).
 
 The paper's dark threshold (:mod:`analysis.segment`, ``method="threshold"``) outlines the darkest
 pockets of a real open mouth -- the shadow at the corners, the strip above the teeth -- and misses
 the opening a person sees, between the inner edges of the lips, where teeth, tongue and the
 dark-grey inner mouth all count as opening. This module measures that region.
 
-Rule. Calibration, once per video, from its rest frames (the frames in which the mouth is most
-closed: the auto box's rest frames, or the most closed tenth of the calibration window by the dark
-level of :mod:`analysis.threshold`), on the blurred grey box at the work scale:
+Calibration, once per video, from its rest frames (the auto box's rest frames, or the most closed
+tenth of the calibration window by the dark level of :mod:`analysis.threshold`), on the blurred
+grey box at the work scale (and, on colour video, its pseudo-hue ``255 R / (R + G)``, blurred the
+same way; colour = the box's mean ``|R - G|`` above ``COLOUR_MIN`` in :mod:`analysis.pipeline`):
 
-* ``line[x]``: per column, the darkest row within 0.12 W of the box's mouth row (0.35 W below its
-  top, see :func:`analysis.roi.box_from_corners`) of the rest frames' median image, median-filtered
-  across columns: the closed mouth line;
-* ``upper[x]``, ``lower[x]``: the lip levels, the median grey of the rest image between
-  ``LIP_NEAR`` and ``LIP_FAR`` W above / below the line;
-* ``rest_gap``: the gap this rule measures on the rest frames themselves (the crease's own
-  thickness, middle half of the mouth), subtracted from every gap, so the closed crease is closed.
+* ``line[x]``: per column, among the rows within ``LINE_TOL`` grey levels of the darkest row
+  (within ``LINE_SEARCH`` W of the box's mouth row, 0.35 W below its top) of the rest frames'
+  median image, the one nearest that mouth row; median-filtered over ``LINE_SMOOTH`` W of columns;
+* ``upper[x]``, ``lower[x]``: the lip grey levels, the median of the rest image between
+  ``LIP_NEAR`` and ``LIP_FAR`` W above / below the line; colour: the lip hues the same way and
+  the skin hue (median of the box's top 0.05 W, middle half);
+* ``rest_gaps[x]``: the gap this rule measures on the rest frames themselves, per column (the
+  crease's own thickness; only where the crease is ``REST_CONTRAST`` darker than the lips, at
+  least the middle half's median), subtracted from every gap, so the closed crease is closed; and
+  its spread (90th minus 50th percentile over the rest frames).
 
 Per frame and column ``x``:
 
 1. the *seed* is the darkest pixel between ``SEARCH_UP`` W above and ``SEARCH_DOWN`` W below the
-   line (inside the opening when the mouth is open; the crease when it is closed), of grey ``m``;
-2. a pixel is *not lip* above the seed when it is darker than ``upper - ALPHA (upper - m)`` or
-   brighter than ``upper + TEETH`` grey levels (upper teeth); below it, when darker than
-   ``lower - ALPHA (lower - m)``;
+   line, of grey ``m``;
+2. a pixel is *lip* above the seed when its grey lies between ``upper - ALPHA (upper - m)`` and
+   ``upper + TEETH`` (brighter: upper teeth), below it when it is at least
+   ``lower - ALPHA (lower - m)``; on colour video it must also have a lip hue (normalised hue
+   ``(hue - skin) / (lip - skin)`` at least ``1 - HUE_FRAC``): teeth, a grey inner mouth and
+   skin are not lip;
 3. the inner edge of each lip is where, walking out from the seed, the first run of ``RUN`` W of
-   lip pixels starts; the gap is ``bottom - top - rest_gap``;
-4. the column is open when the seed is at least ``MIN_CONTRAST`` grey levels darker than both lip
-   levels, a lip was found on both sides, its gap is at least ``MIN_GAP`` W, and it is not within
-   ``EDGE`` W of the box's sides.
+   lip pixels starts; the gap is ``bottom - top - rest_gaps``;
+4. a column is *clearly open* when the seed is ``MIN_CONTRAST`` darker than both lips (colour:
+   or at least ``HUE_ROWS`` W of the gap has a hue well below the lips', teeth; a one-pixel white
+   saliva strand is not), a lip was found on both sides and the gap is at least ``MIN_GAP`` W plus
+   ``SPREAD_K`` times the rest spread; grey: not within ``EDGE`` W of the box's sides; colour:
+   where the rest lips' hue stands out from the skin (``HUE_EXTENT``). Clearly open stretches
+   narrower than ``MIN_RUN`` W or than ``TALL`` times their gap are dropped (stubble, specks);
+5. each clearly open stretch runs on sideways while the gap is at least ``WEAK_GAP`` px (the
+   tapering ends, towards the corners); closed holes of up to ``HOLE`` W inside an opening are
+   filled, and the edges median-filtered across columns.
 
 The open columns' intervals form the opening mask, measured like the threshold's mask (top-level
 contours, specks dropped, :mod:`analysis.metrics`): lips touching between two open stretches give
 two openings.
 
-Why this route, measured on the 146 hand-labelled frames of the 20 labelled ``tal80dlc`` clips
-(height of the largest opening against the labelled largest aperture, both over the labelled mouth
-width; box from the labelled corners; ``benchmarks/bench_analysis.py --labels`` prints the per-clip
-figures of both methods):
+Measured (``benchmarks/bench_analysis.py --labels`` prints the per-clip figures of both methods).
+tal80dlc, 146 hand-labelled frames of 20 clips, box from the labelled corners, height of the
+largest opening against the labelled largest aperture, both over the labelled mouth width:
 
 =====================================================  ==========  =======  =====  ==========
 candidate                                               median|e|   p90|e|   bias   open/closed
 =====================================================  ==========  =======  =====  ==========
-dark threshold (the paper's, automatic; pipeline)       0.116       0.231    -0.12  0.60
-walk from the seed, lip levels from rest frames (this)  0.044       0.144    -0.03  0.87
+dark threshold (the paper's, automatic)                 0.116       0.231    -0.12  0.60
+this rule                                               0.034       0.134    -0.02  0.88
+first walk (fixed rest gap, ALPHA 0.5, no hysteresis)   0.044       0.144    -0.03  0.87
 per-column shift of the rest lips' profile (NCC)        0.050       0.21     +0.00  0.82
 strongest vertical gradients around the seed            0.060       0.17     +0.01  0.76
 =====================================================  ==========  =======  =====  ==========
 
-(The last two were prototypes outside the pipeline, median-filtered column gaps, not kept.) The
-walk has the smallest spread and errs low (it stops early at a tongue or a shadow inside the
-mouth rather than running into the skin). On GRID (colour, ~45 px mouths) its total area follows
-FaceMesh's inner-lip area at r = 0.42-0.92 (auto box; the threshold 0.25-0.79), the moustached
-speaker swiz3n failing with both (r < 0). None of this reaches issue 11's targets (tal80dlc median
-0.02 W, p90 0.05 W, 95 % agreement; FaceMesh r >= 0.9), and two faults keep it from being the
-default: on the simulator's renders its heights are off by up to 0.16 W (the render scenario
-tests fail), and on drawn mouths 800 px wide (work scale 200 px, a 1 px crease) the heights come
-out about twice too large. Colour is not used yet (grey only).
+(The last two were prototypes outside the pipeline, not kept.) Short of issue 11's targets
+(median 0.02, p90 0.05, 95 % agreement): on greyscale close-ups where the teeth are as grey as
+the lips (082_aud, 057_aud, 080_aud) the walk stops at the teeth and the opening is measured
+0.1-0.2 W too low, or missed. GRID (colour, ~45 px mouths), Pearson r of the total area with
+FaceMesh's inner-lip area, auto box / FaceMesh-corner box: 0.90-0.97 / 0.83-0.97 on the ten
+clips other than the moustached swiz3n (0.21 / 0.34), median 0.95 / 0.96; the threshold
+0.25-0.79 / 0.29-0.83. The TaL close-up: frame 156 spans 0.97 W, frames 16 and 96 open, the rest
+frames (0-9, 126-128, 272-297) closed. The simulator's renders (tests/test_render_scenarios.py):
+heights within 0.003 W, widths within 0.006 W of the soft metrics on resolved frames.
 """
 
 from __future__ import annotations
@@ -66,6 +78,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from scipy.ndimage import median_filter
 
 from ._errors import AnalysisError
 
@@ -84,8 +97,14 @@ TEETH_LOW = 1e9
 HUE_FRAC = 0.5
 HUE_EXTENT = 0.5
 HUE_SEED = 0.3
+HUE_ROWS = 0.02
+HOLE = 0.01
+LINE_SMOOTH = 0.15
+LINE_TOL = 1.0
+WEAK_GAP = 1.0
 REST_Q = 50.0
 MIN_RUN = 0.03
+REST_CONTRAST = 5.0
 TALL = 0.3
 SPREAD_Q = 90.0
 SPREAD_K = 0.5
@@ -165,11 +184,13 @@ def calibrate_lips(rest: Sequence[np.ndarray], width: float | None = None,
     # darkest row; among (nearly) equally dark rows the one nearest the box's mouth row (a crease
     # thinner than the median kernel leaves a flat lip band)
     rr = np.arange(lo, hi, dtype=np.float32)[:, None]
-    line = lo + np.argmin(med[lo:hi] + 0.01 * np.abs(rr - y0), axis=0)
-    k = max(3, int(round(0.05 * width)) | 1)
-    if w >= k:
-        line = np.rint(cv2.medianBlur(line.astype(np.float32).reshape(1, -1), min(k, 5))).ravel()
-        line = line.astype(np.int64)
+    band = med[lo:hi]
+    near_min = band <= band.min(axis=0, keepdims=True) + LINE_TOL
+    line = lo + np.argmin(np.where(near_min, np.abs(rr - y0), np.float32(1e9)), axis=0)
+    k = max(3, int(round(LINE_SMOOTH * width)) | 1)
+    if w >= 3:
+        line = median_filter(line.astype(np.float32), size=min(k, w - (1 - w % 2)), mode="nearest")
+        line = np.rint(line).astype(np.int64)
     near, far = max(1, int(round(LIP_NEAR * width))), max(2, int(round(LIP_FAR * width)))
     upper = _levels(med, line, -1, near, far).astype(np.float32)
     lower = _levels(med, line, +1, near, far).astype(np.float32)
@@ -185,8 +206,9 @@ def calibrate_lips(rest: Sequence[np.ndarray], width: float | None = None,
     model = LipModel(line.astype(np.int64), upper, lower, 0.0, width, hu, hl, skin)
     gaps = []
     for i, g in enumerate(rest):
-        top, bottom, _ = lip_columns(g, model, None if hu is None else hues[i])
-        gaps.append(bottom - top)
+        top, bottom, con = lip_columns(g, model, None if hu is None else hues[i])
+        # only a crease darker than the lips has a thickness to take off
+        gaps.append(np.where(con >= REST_CONTRAST, bottom - top, 0))
     gaps = np.stack(gaps)
     mid = float(np.median(gaps[:, w // 4 : max(w // 4 + 1, 3 * w // 4)]))
     # per column: the crease is thicker towards the corners; a column's rest gap is the larger of
@@ -244,8 +266,8 @@ def lip_columns(grey: np.ndarray, model: LipModel, hue: np.ndarray | None = None
         # teeth or a grey inner mouth between the lips (hue well below the lips') make the column
         # open even where nothing in it is darker than the lips
         inside = (rows >= top[None, :]) & (rows < bottom[None, :])
-        hmin = np.where(inside, hn, np.float32(9.0)).min(axis=0)
-        contrast = np.maximum(contrast, np.where(hmin <= HUE_SEED, MIN_CONTRAST, 0.0))
+        n_low = (inside & (hn <= HUE_SEED)).sum(axis=0)  # a thin white strand is not teeth
+        contrast = np.maximum(contrast, np.where(n_low >= max(2.0, HUE_ROWS * W), MIN_CONTRAST, 0.0))
     contrast = np.where(found, contrast, 0.0)
     return top.astype(np.int64), bottom.astype(np.int64), contrast
 
@@ -260,25 +282,48 @@ def lip_mask(grey: np.ndarray, model: LipModel, hue: np.ndarray | None = None) -
     need = max(1.0, MIN_GAP * W)
     if model.rest_spread is not None:
         need = need + SPREAD_K * model.rest_spread
-    is_open = (contrast >= MIN_CONTRAST) & (gap >= need)
+    strong = (contrast >= MIN_CONTRAST) & (gap >= need)
+    # hysteresis: an opening runs on sideways while the lips are still parted beyond the rest gap
+    # (its tapering ends, towards the corners), from the columns that are clearly open
+    weak = (contrast >= MIN_CONTRAST) & (gap >= WEAK_GAP)
     if model.hue_upper is not None:
         cu, cl = model.hue_upper - model.hue_skin, model.hue_lower - model.hue_skin
         ref = max(1.0, float(np.percentile(np.minimum(cu, cl), 90)))
-        is_open &= np.minimum(cu, cl) >= HUE_EXTENT * ref
-    e = int(EDGE * W)
+        strong &= np.minimum(cu, cl) >= HUE_EXTENT * ref
+    e = int(EDGE * W) if model.hue_upper is None else 0  # colour: the lips' hue bounds the mouth
     if e:
-        is_open[:e] = False
-        is_open[w - e :] = False
+        strong[:e] = False
+        strong[w - e :] = False
+    if MIN_RUN > 0 and strong.any():
+        # clearly open stretches narrower than MIN_RUN W, or much taller than wide, are noise
+        # (stubble, a speck of shadow)
+        d = np.diff(np.concatenate([[0], strong.astype(np.int8), [0]]))
+        for a, b_ in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)):
+            if b_ - a < MIN_RUN * W or b_ - a < TALL * gap[a:b_].max():
+                strong[a:b_] = False
+    is_open = strong.copy()
+    if strong.any() and weak.any():
+        d = np.diff(np.concatenate([[0], weak.astype(np.int8), [0]]))
+        for a, b_ in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)):
+            if strong[a:b_].any():
+                is_open[a:b_] = True
     # the rest gap is taken off symmetrically: half from each edge
     half = 0.5 * rg
     t = np.ceil(top + half).astype(np.int64)
     b = np.floor(bottom - half).astype(np.int64)
-    if MIN_RUN > 0 and is_open.any():
-        # open stretches narrower than MIN_RUN W are noise (stubble, a speck of shadow)
-        d = np.diff(np.concatenate([[0], is_open.astype(np.int8), [0]]))
-        for a, b_ in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)):
-            if b_ - a < MIN_RUN * W or b_ - a < TALL * gap[a:b_].max():
-                is_open[a:b_] = False
+    b = np.maximum(b, t + 1)  # an open column is at least a pixel high
+    if is_open.any():
+        # a closed column or two inside an opening is the walk stopping at a render edge or
+        # codec noise, not lips touching: filled; the edges are median-filtered across columns
+        hole = max(1, int(round(HOLE * W)))
+        d = np.diff(np.concatenate([[1], is_open.astype(np.int8), [1]]))
+        for a, b_ in zip(np.flatnonzero(d == -1), np.flatnonzero(d == 1)):
+            if 0 < a and b_ < w and b_ - a <= hole:
+                is_open[a:b_] = True
+        k = 5 if W >= 200 else 3
+        if w >= k:
+            t = np.rint(cv2.medianBlur(t.astype(np.float32).reshape(1, -1), k)).ravel().astype(np.int64)
+            b = np.rint(cv2.medianBlur(b.astype(np.float32).reshape(1, -1), k)).ravel().astype(np.int64)
     rows = np.arange(h)[:, None]
     inside = (rows >= t[None, :]) & (rows < b[None, :]) & is_open[None, :]
     return np.where(inside, 255, 0).astype(np.uint8)

@@ -42,8 +42,9 @@ from .video import Frame, is_path, iter_frames
 
 __all__ = ["FrameResult", "METHODS", "extract", "resolve_box"]
 
-METHODS = ("threshold", "lips")
-"""Segmentations: ``"threshold"`` (default, the paper's), ``"lips"`` (:mod:`analysis.inner_lip`)."""
+METHODS = ("lips", "threshold")
+DEFAULT_METHOD = "lips"
+"""Segmentations: ``"lips"`` (default, :mod:`analysis.inner_lip`), ``"threshold"`` (the paper's)."""
 
 COLOUR_MIN = 4.0
 """A box whose mean |R - G| (grey levels) exceeds this is colour video (hue used by ``lips``)."""
@@ -111,7 +112,7 @@ def extract(
     source: str | os.PathLike | Iterable[object],
     *,
     box: Box | Sequence[int] | str = "auto",
-    method: str = "threshold",
+    method: str | None = None,
     threshold: int | str = "auto",
     teeth: bool = False,
     hull: bool = False,
@@ -126,9 +127,9 @@ def extract(
     """Run the paper's pipeline on a video file or an iterable of frames; returns :class:`Curves`.
 
     ``box``: ``"auto"``, ``"x,y,w,h"``, a :class:`Box` or 4 ints (input px; left/right edges on
-    the mouth corners). ``method``: ``"threshold"`` (default, the paper's dark threshold) or ``"lips"``
-    (the opening between the inner lip edges, :mod:`analysis.inner_lip`; not yet the default: on
-    the simulator's renders its heights are off, see that module). ``threshold``
+    the mouth corners). ``method``: ``"lips"`` (default; the opening between the inner lip edges,
+    :mod:`analysis.inner_lip`) or ``"threshold"`` (the paper's dark threshold; the default when a
+    fixed ``threshold`` is given). ``threshold``
     (method ``"threshold"`` only): ``"auto"`` (rule in :mod:`analysis.threshold`) or a grey
     level 1-255 (dark = grey < threshold). ``teeth``, ``hull``: see :mod:`analysis.segment`
     (``hull`` applies to both methods, ``teeth`` to the threshold only).
@@ -140,9 +141,6 @@ def extract(
     ``progress``: an object with ``update(n_done)`` and ``close()``. ``on_frame``: called with a
     :class:`FrameResult` for every frame (for overlays).
     """
-    if not isinstance(method, str) or method.strip().lower() not in METHODS:
-        raise AnalysisError(f"method must be one of {', '.join(METHODS)}, not {method!r}")
-    method = method.strip().lower()
     fixed: int | None
     if threshold is None:
         threshold = "auto"
@@ -158,6 +156,12 @@ def extract(
         fixed = int(threshold)
     if fixed is not None and not (1 <= fixed <= 255):
         raise AnalysisError(f"threshold must be a grey level from 1 to 255, not {fixed}")
+    if method is None:
+        # default: the inner lip edges; a fixed grey-level threshold asks for the paper's method
+        method = "threshold" if fixed is not None else DEFAULT_METHOD
+    if not isinstance(method, str) or method.strip().lower() not in METHODS:
+        raise AnalysisError(f"method must be one of {', '.join(METHODS)}, not {method!r}")
+    method = method.strip().lower()
     if fixed is not None and method != "threshold":
         raise AnalysisError(f"a fixed threshold ({fixed}) needs method='threshold'; method 'lips' "
                             "calibrates itself")

@@ -81,8 +81,13 @@ def test_render_video_file_auto_box_and_curves(tmp_path):
     assert abs(c.box.w - 200) <= 10 and abs(c.box.x - 140) <= 10
     assert c.info["auto_box"]["method"] == "lips"
     assert (c.count[:15] == 0).all()
-    assert (c.count[18:] == 1).all()
-    assert np.all(np.diff(c.area[18:]) > 0)
+    # the lips method opens a column once the gap exceeds the rest crease by 0.01 W: the drawn
+    # openings of 0.025 W and more (frames 20-39); the threshold method from 0.015 W (frame 18)
+    assert c.info["method"] == "lips"
+    assert (c.count[20:] == 1).all()
+    assert np.all(np.diff(c.area[20:]) > 0)
+    thr = extract(p, method="threshold")
+    assert (thr.count[18:] == 1).all() and np.all(np.diff(thr.area[18:]) > 0)
     assert c.t[1] == pytest.approx(1 / 60, abs=1e-6)
 
 

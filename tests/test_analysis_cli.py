@@ -54,7 +54,7 @@ def test_all_outputs(grid, tmp_path, capsys):
     files = {k: tmp_path / f"x.{e}" for k, e in (("out", "csv"), ("plot", "png"), ("overlay", "jpg"), ("json", "json"))}
     rc, out, err = cli(["extract", str(grid), *sum(([f"--{k}", str(v)] for k, v in files.items()), [])], capsys)
     assert rc == 0, err
-    assert "auto" in out and "threshold" in out and "wrote" in out
+    assert "auto" in out and "method    lips" in out and "colour: lip hue" in out and "wrote" in out
     assert err == ""  # not a terminal: no progress line, and no warnings
     with open(files["out"], newline="") as fh:
         rows = list(csv.DictReader(fh))

@@ -9,6 +9,9 @@ from analysis import extract
 
 ALIGNED = ["bbaf2n", "bbbm2p", "pbbp4p", "pbib8p", "sbbbzp", "swwp2s"]
 SPEAKER = {"swwp2s": "s2"}
+#: clips whose speaker holds the lips apart before speaking (swwp2s: FaceMesh's inner-lip area is
+#: 140-220 px² over frames 0-11 of the leading silence, as large as during speech)
+OPEN_BEFORE_SPEECH = {"swwp2s"}
 
 
 def read_align(path):
@@ -31,6 +34,8 @@ def test_grid_speech_opens_more_than_silence(shared, name):
     # leading and trailing silence, leaving 3 frames (120 ms) for the lips to move before and
     # after the sound
     sil = (f < align[0][1] - 3) | (f >= align[-1][0] + 3)
+    if name in OPEN_BEFORE_SPEECH:  # the lips are apart in the leading silence: trailing only
+        sil = f >= align[-1][0] + 3
     assert sil.sum() >= 10 and speech.sum() >= 20
     a_speech, a_sil = c.area[speech].mean(), c.area[sil].mean()
     assert a_speech > 1.5 * a_sil, (a_speech, a_sil)
@@ -41,8 +46,9 @@ def test_grid_speech_opens_more_than_silence(shared, name):
 def test_lip_closeup_rest_and_open_frames(shared):
     c = extract(shared("data", "real", "tal", "tal80_70ms_003_cal_lips.mp4"))
     assert len(c) == 298 and c.t[1] == pytest.approx(1 / 60, abs=1e-6)
-    # chosen by eye: lips together (rest) / a dark cavity between the lips (open)
-    rest = list(range(0, 13)) + list(range(126, 133)) + list(range(272, 298))
+    # chosen by eye: lips together (rest) / a dark cavity between the lips (open); frames 10-12
+    # and 129-133 are the lips parting (the lower lip drops, the teeth show), not rest
+    rest = list(range(0, 10)) + list(range(126, 129)) + list(range(272, 298))
     open_ = [20, 32, 64, 112, 192, 208]
     assert (c.count[rest] == 0).all(), c.count[rest]
     assert (c.count[open_] >= 1).all(), c.count[open_]

@@ -272,8 +272,8 @@ def test_frames_without_the_mouth_give_count_zero():
     assert c.visible.tolist() == [True] * 16 + [False] * 3 + [True] * 2
     assert (c.count[19:] == 1).all()
     assert c.info["frames_without_mouth"] == 3
-    off = extract(frames + [card], box=box, check_mouth=False)
-    assert off.count[-1] > 0  # without the check the letters would count as openings
+    off = extract(frames + [card], box=box, check_mouth=False, method="threshold")
+    assert off.count[-1] > 0  # without the check the dark threshold takes the letters for openings
 
 
 def test_rgb_and_float_frames():
