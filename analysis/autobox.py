@@ -12,7 +12,10 @@ Mouth line. At rest the lips meet along a thin, dark, roughly horizontal line wh
 mouth corners. In the grey image (blurred a little) a morphological *black-hat* with a vertical
 line element about 0.15 expected mouth widths long responds to dark structures thinner than that
 in y, whatever the skin, lip or lighting level. The row with the strongest response across the
-expected mouth centre (times the row prior) is the mouth line; along a band around it, the
+expected mouth centre (times the row prior), not within ``EDGE_ROWS`` expected widths of the
+image's top or bottom (a jaw against a dark background, cut by the frame's bottom edge, is a step
+the black-hat takes for a line: on the tal80dlc close-ups it gave 320 px boxes on the chin), is
+the mouth line; along a band around it, the
 columns whose response exceeds ``EDGE_FRACTION`` of the central response, followed from the
 centre outwards across gaps of up to 1/25 of the expected mouth width, end at the corners.
 Close-ups are also searched, at full resolution, for a line only a few pixels thick and of either
@@ -59,6 +62,7 @@ SAMPLES = 12
 EDGE_FRACTION = 0.6
 THIN_EDGE_FRACTION = 0.7
 MIN_FACE = 0.2
+EDGE_ROWS = 0.1
 
 
 @dataclass(frozen=True)
@@ -180,6 +184,16 @@ def _row_prior(hh: int, row_prior: tuple[float, float] | None, s: float) -> np.n
     return np.exp(-0.5 * ((rows - row_prior[0] * s) / max(row_prior[1] * s, 1.0)) ** 2)
 
 
+def _clear_edges(resp: np.ndarray, m: int) -> np.ndarray:
+    """The line response without its top and bottom ``m`` rows: a mouth line has lips above and
+    below it, so a dark edge along the frame's border (a jaw against a dark background, cut by
+    the frame) is not one."""
+    if resp.shape[0] > 2 * m + 2:
+        resp[:m] = 0
+        resp[-m:] = 0
+    return resp
+
+
 def find_mouth_line(
     grey: np.ndarray,
     expected_width: float,
@@ -204,7 +218,8 @@ def find_mouth_line(
     g = cv2.GaussianBlur(g, (0, 0), max(0.7, ew / 300.0))
     ln = max(5, int(round(0.15 * ew)) | 1)
     bh = cv2.morphologyEx(g, cv2.MORPH_BLACKHAT, cv2.getStructuringElement(cv2.MORPH_RECT, (1, ln)))
-    found = _trace(bh.astype(np.float32), ew, cx, max(1, ln // 2), _row_prior(g.shape[0], row_prior, s),
+    bh = _clear_edges(bh.astype(np.float32), max(2, int(round(EDGE_ROWS * ew))))
+    found = _trace(bh, ew, cx, max(1, ln // 2), _row_prior(g.shape[0], row_prior, s),
                    EDGE_FRACTION)
     best = None if found is None else (found[0] / s, found[1] / s, found[2] / s, found[3])
     if thin:
@@ -215,7 +230,8 @@ def find_mouth_line(
         run = max(3, int(round(expected_width / 40)))  # keep horizontal runs only
         resp = cv2.morphologyEx(resp, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_RECT, (run, 1)))
         cx1 = w / 2.0 if centre_x is None else centre_x
-        fine = _trace(resp.astype(np.float32), expected_width, cx1, 2, _row_prior(h, row_prior, 1.0),
+        resp = _clear_edges(resp.astype(np.float32), max(2, int(round(EDGE_ROWS * expected_width))))
+        fine = _trace(resp, expected_width, cx1, 2, _row_prior(h, row_prior, 1.0),
                       THIN_EDGE_FRACTION)
         if fine is not None and (best is None or fine[1] - fine[0] > best[1] - best[0]):
             best = fine

@@ -5,7 +5,7 @@ tal80dlc AVI time stamps.
 The bounds on real clips are the figures this method reaches (with a small margin), so that a
 change that makes it worse fails; they are short of issue 11's targets (tal80dlc median |error|
 0.02 W, 90th percentile 0.05 W, 95 % open/closed agreement; FaceMesh r >= 0.9), which are printed
-by ``benchmarks/bench_analysis.py --reference`` per clip for both methods.
+by ``benchmarks/bench_analysis.py --labels`` per clip for both methods.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ LABELLED = ["005_xaud", "006_xaud", "018_xaud", "042_sil", "043_sil", "048_aud",
             "065_aud", "076_aud", "080_aud", "082_aud"]
 FACEMESH = ["bbaf2n", "bbbm2p", "brbk7n", "lbax4n", "lwbsza", "pbbp4p", "pbib8p", "pwij3p", "sbbbzp",
             "swiz3n", "swwp2s"]
-KNOWN_FAILURE = {"swiz3n": "moustached speaker: r = -0.16 (auto box) and -0.31 (FaceMesh box); the threshold method fails too"}
+KNOWN_FAILURE = {"swiz3n": "moustached speaker: r = 0.21 (auto box) and 0.34 (FaceMesh box); the threshold method fails too (-0.28, -0.25)"}
 
 
 def read_rows(path):
@@ -67,7 +67,7 @@ def drawn(w, n_rest, gaps, teeth=False):
     return frames, box, masks
 
 
-@pytest.mark.parametrize("w", [80, 200])  # at 800 px (work scale 200) the heights come out twice too large
+@pytest.mark.parametrize("w", [40, 80, 200, 800])
 @pytest.mark.parametrize("teeth", [False, True])
 def test_drawn_opening_with_teeth_is_one_opening(w, teeth):
     gaps = [int(0.04 * w) + 2, int(0.08 * w), int(0.12 * w)]
@@ -137,9 +137,32 @@ def test_tal80dlc_heights_against_hand_labels(tal80dlc):
     print(f"lips: median |e| {np.median(e):.4f} p90 {np.percentile(e, 90):.4f} agree {agree.mean():.3f}; "
           f"threshold: {np.median(e_thr):.4f} {np.percentile(e_thr, 90):.4f} {agree_thr.mean():.3f}")
     assert len(e) >= 140
-    # measured: lips 0.044 / 0.144 / 0.870, threshold 0.116 / 0.231 / 0.603
-    assert np.median(e) <= 0.05 and np.percentile(e, 90) <= 0.16 and agree.mean() >= 0.85
-    assert np.median(e) < 0.5 * np.median(e_thr) and agree.mean() > agree_thr.mean() + 0.2
+    # measured: lips 0.034 / 0.134 / 0.884, threshold 0.116 / 0.231 / 0.603 (issue 11's targets:
+    # 0.02 / 0.05 / 0.95, not reached: teeth as grey as the lips stop the walk, see inner_lip)
+    assert np.median(e) <= 0.04 and np.percentile(e, 90) <= 0.15 and agree.mean() >= 0.87
+    assert np.median(e) < 0.35 * np.median(e_thr) and agree.mean() > agree_thr.mean() + 0.25
+
+
+def test_tal80dlc_auto_box_is_on_the_mouth(tal80dlc):
+    """--box auto on the close-ups: on the mouth line, not the jaw against the dark background at
+    the frame's bottom edge (where it used to land: 320 px wide boxes); the width against the
+    labelled corner distance on rest frames (measured: within 1-28 %, median 12 %; issue 11's
+    target 5 % not reached: the corners' ends of the line fade in beards, run on in creases)."""
+    from analysis import auto_box
+
+    rel, dy = [], []
+    for name, (rows, frames, _) in tal80dlc.items():
+        b = auto_box(frames, fps=60).box
+        rest = [float(r["mouth_width_px"]) for r in rows if r["open"] == "0"] or [
+            float(r["mouth_width_px"]) for r in rows]
+        rel.append(b.w / np.median(rest) - 1)
+        y = np.median([0.5 * (float(r["leftLip_y"]) + float(r["rightLip_y"])) for r in rows])
+        dy.append(abs(b.y + 0.35 * b.w - y) / np.median(rest))
+    rel, dy = np.abs(rel), np.array(dy)
+    print(f"auto box width |w/W - 1|: median {np.median(rel):.3f} max {rel.max():.3f}; within 5 %: "
+          f"{(rel <= 0.05).sum()}/{len(rel)}; row error median {np.median(dy):.3f} W")
+    assert rel.max() <= 0.32 and np.median(rel) <= 0.15
+    assert dy.max() <= 0.15
 
 
 def test_tal80dlc_time_stamps_are_the_decoded_rate(tal80dlc, shared):
@@ -197,10 +220,11 @@ def test_grid_area_follows_facemesh(grid_r):
     # the known failure is reported, and stays one
     assert set(KNOWN_FAILURE) <= set(lips) and all(lips[n] < 0.5 for n in KNOWN_FAILURE)
     others = [n for n in lips if n not in KNOWN_FAILURE]
-    # measured: lips 0.42-0.92 (median 0.74), threshold 0.25-0.79 (median 0.47)
-    assert min(lips[n] for n in others) >= 0.35
-    assert np.median([lips[n] for n in others]) >= 0.7
-    assert np.median([lips[n] for n in others]) > np.median([thr[n] for n in others]) + 0.15
+    # measured (the lower of auto and FaceMesh box): lips 0.83-0.97 (median 0.95; bbaf2n 0.83 with
+    # the FaceMesh box, brbk7n 0.88), threshold 0.25-0.79 (median 0.47); issue 11's target 0.9
+    assert min(lips[n] for n in others) >= 0.8
+    assert np.median([lips[n] for n in others]) >= 0.93
+    assert np.median([lips[n] for n in others]) > np.median([thr[n] for n in others]) + 0.3
 
 
 # ---------------------------------------------------------------- TaL close-up
@@ -211,8 +235,8 @@ def test_tal_closeup_wide_opening_spans_the_mouth(shared):
     assert c.info["method"] == "lips" and c.info["threshold"] is None
     thr = extract(shared("data", "real", "tal", "tal80_70ms_003_cal_lips.mp4"), method="threshold")
     assert thr.width[156] < 0.3 and thr.count[16] == 0
-    assert c.width[156] >= 0.7  # the threshold method: 0.14 W
+    assert c.width[156] >= 0.9  # the threshold method: 0.14 W; measured 0.97
     assert c.count[16] > 0 and c.count[96] > 0  # the threshold method: closed
-    # lips together at rest (frames 0-9, 126-128, 272-297 by eye): no opening larger than 0.0025 W^2
+    # lips together at rest (frames 0-9, 126-128, 272-297 by eye): no opening
     rest = list(range(0, 10)) + list(range(126, 129)) + list(range(272, 298))
-    assert c.area[rest].max() < 0.0025, c.area[rest]
+    assert (c.count[rest] == 0).all(), c.count[rest]
