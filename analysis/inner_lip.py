@@ -74,7 +74,7 @@ heights within 0.003 W, widths within 0.006 W of the soft metrics on resolved fr
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -131,6 +131,7 @@ class LipModel:
     hue_skin: float = 0.0
     rest_gaps: np.ndarray | None = None
     rest_spread: np.ndarray | None = None
+    _cache: dict = field(default_factory=dict, compare=False, repr=False)
 
     def as_dict(self) -> dict:
         return {
@@ -222,6 +223,48 @@ def calibrate_lips(rest: Sequence[np.ndarray], width: float | None = None,
     return LipModel(model.line, upper, lower, mid, width, hu, hl, skin, per, spread)
 
 
+def _prepared(model: LipModel, h: int, w: int) -> dict:
+    """Per-model constants of :func:`lip_columns` / :func:`lip_mask` for (h, w) images, cached."""
+    c = model._cache.get((h, w))
+    if c is not None:
+        return c
+    W = model.width
+    rows = np.arange(h)[:, None]
+    line = model.line[None, :]
+    band = (rows >= line - SEARCH_UP * W) & (rows <= line + SEARCH_DOWN * W)
+    c = {
+        "rows": rows,
+        "cols": np.arange(w),
+        "off": np.where(band, np.float32(0), np.float32(1e9)).astype(np.float32),
+        "up_hi": (model.upper + TEETH).astype(np.float32),
+        "lo_hi": (model.lower + TEETH_LOW).astype(np.float32),
+        "min_lip": np.minimum(model.upper, model.lower).astype(np.float32),
+        "k": max(2, int(round(RUN * W))),
+        "low_rows": max(2.0, HUE_ROWS * W),
+    }
+    if model.hue_upper is not None:
+        span = np.maximum(1.0, np.minimum(model.hue_upper, model.hue_lower) - model.hue_skin)
+        c["hue_lip"] = (model.hue_skin + (1.0 - HUE_FRAC) * span).astype(np.float32)
+        c["hue_low"] = (model.hue_skin + HUE_SEED * span).astype(np.float32)
+    rg = model.rest_gaps if model.rest_gaps is not None else np.full(w, model.rest_gap, np.float32)
+    need = np.full(w, max(1.0, MIN_GAP * W), np.float32)
+    if model.rest_spread is not None:
+        need = need + SPREAD_K * model.rest_spread
+    allowed = np.ones(w, bool)
+    if model.hue_upper is not None:  # colour: the lips' hue bounds the mouth
+        cu, cl = model.hue_upper - model.hue_skin, model.hue_lower - model.hue_skin
+        ref = max(1.0, float(np.percentile(np.minimum(cu, cl), 90)))
+        allowed &= np.minimum(cu, cl) >= HUE_EXTENT * ref
+    else:
+        e = int(EDGE * W)
+        if e:
+            allowed[:e] = False
+            allowed[w - e :] = False
+    c.update(rg=np.asarray(rg, np.float32), need=need.astype(np.float32), allowed=allowed)
+    model._cache[(h, w)] = c
+    return c
+
+
 def lip_columns(grey: np.ndarray, model: LipModel, hue: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per column of a (h, w) blurred grey box: the inner edges ``top``, ``bottom`` (rows; the
     opening is rows ``top .. bottom - 1``) and the contrast ``min(upper, lower) - seed grey``;
@@ -232,42 +275,38 @@ def lip_columns(grey: np.ndarray, model: LipModel, hue: np.ndarray | None = None
     if w != model.line.shape[0]:
         raise AnalysisError(f"lip model is for {model.line.shape[0]} columns, the image has {w}")
     W = model.width
-    rows = np.arange(h)[:, None]
-    line = model.line[None, :]
-    band = (rows >= line - SEARCH_UP * W) & (rows <= line + SEARCH_DOWN * W)
-    cols = np.arange(w)
-    dark = np.argmin(np.where(band, g, np.float32(1e9)), axis=0)
+    c = _prepared(model, h, w)
+    rows, cols = c["rows"], c["cols"]
+    dark = np.argmin(g + c["off"], axis=0)
     m = g[dark, cols]
     t_up = model.upper - ALPHA * (model.upper - m)
     t_lo = model.lower - ALPHA * (model.lower - m)
-    lip_up = (g >= t_up) & (g <= model.upper + TEETH)
-    lip_lo = (g >= t_lo) & (g <= model.lower + TEETH_LOW)
-    contrast = np.minimum(model.upper, model.lower) - m
+    lip_up = (g >= t_up) & (g <= c["up_hi"])
+    lip_lo = (g >= t_lo) & (g <= c["lo_hi"])
+    contrast = c["min_lip"] - m
     seed = dark
-    if hue is not None and model.hue_upper is not None:
+    colour = hue is not None and model.hue_upper is not None
+    if colour:
         hh = _as_float(hue)
-        span = np.maximum(1.0, np.minimum(model.hue_upper, model.hue_lower) - model.hue_skin)
-        hn = (hh - model.hue_skin) / span  # 1: lip hue, 0: skin, < 0: teeth, grey inner mouth
-        lip_up &= hn >= 1.0 - HUE_FRAC
-        lip_lo &= hn >= 1.0 - HUE_FRAC
-    lip_up = lip_up.astype(np.uint8)
-    lip_lo = lip_lo.astype(np.uint8)
-    k = max(2, int(round(RUN * W)))
+        is_lip_hue = hh >= c["hue_lip"]  # normalised hue (hue - skin) / (lip - skin) >= 1 - HUE_FRAC
+        lip_up &= is_lip_hue
+        lip_lo &= is_lip_hue
+    k = c["k"]
     ker = np.ones((k, 1), np.uint8)
     # a run of k lip pixels ending at row y (going up) / starting at row y (going down)
-    run_up = cv2.erode(lip_up, ker, anchor=(0, k - 1), borderType=cv2.BORDER_CONSTANT, borderValue=1)
-    run_lo = cv2.erode(lip_lo, ker, anchor=(0, 0), borderType=cv2.BORDER_CONSTANT, borderValue=1)
+    run_up = cv2.erode(lip_up.view(np.uint8), ker, anchor=(0, k - 1), borderType=cv2.BORDER_CONSTANT, borderValue=1)
+    run_lo = cv2.erode(lip_lo.view(np.uint8), ker, anchor=(0, 0), borderType=cv2.BORDER_CONSTANT, borderValue=1)
     up = (run_up > 0) & (rows < seed[None, :])
     lo = (run_lo > 0) & (rows > seed[None, :])
     found = up.any(axis=0) & lo.any(axis=0)
     top = np.where(found, h - np.argmax(up[::-1], axis=0), seed)
     bottom = np.where(found, np.argmax(lo, axis=0), seed)
-    if hue is not None and model.hue_upper is not None:
+    if colour:
         # teeth or a grey inner mouth between the lips (hue well below the lips') make the column
         # open even where nothing in it is darker than the lips
         inside = (rows >= top[None, :]) & (rows < bottom[None, :])
-        n_low = (inside & (hn <= HUE_SEED)).sum(axis=0)  # a thin white strand is not teeth
-        contrast = np.maximum(contrast, np.where(n_low >= max(2.0, HUE_ROWS * W), MIN_CONTRAST, 0.0))
+        n_low = (inside & (hh <= c["hue_low"])).sum(axis=0)  # a thin white strand is not teeth
+        contrast = np.maximum(contrast, np.where(n_low >= c["low_rows"], MIN_CONTRAST, 0.0))
     contrast = np.where(found, contrast, 0.0)
     return top.astype(np.int64), bottom.astype(np.int64), contrast
 
@@ -277,32 +316,26 @@ def lip_mask(grey: np.ndarray, model: LipModel, hue: np.ndarray | None = None) -
     top, bottom, contrast = lip_columns(grey, model, hue)
     h, w = np.shape(grey)
     W = model.width
-    rg = model.rest_gaps if model.rest_gaps is not None else model.rest_gap
+    c = _prepared(model, h, w)
+    rg = c["rg"]
     gap = bottom - top - rg
-    need = max(1.0, MIN_GAP * W)
-    if model.rest_spread is not None:
-        need = need + SPREAD_K * model.rest_spread
-    strong = (contrast >= MIN_CONTRAST) & (gap >= need)
+    strong = (contrast >= MIN_CONTRAST) & (gap >= c["need"]) & c["allowed"]
+    if not strong.any():
+        return np.zeros((h, w), np.uint8)
     # hysteresis: an opening runs on sideways while the lips are still parted beyond the rest gap
     # (its tapering ends, towards the corners), from the columns that are clearly open
     weak = (contrast >= MIN_CONTRAST) & (gap >= WEAK_GAP)
-    if model.hue_upper is not None:
-        cu, cl = model.hue_upper - model.hue_skin, model.hue_lower - model.hue_skin
-        ref = max(1.0, float(np.percentile(np.minimum(cu, cl), 90)))
-        strong &= np.minimum(cu, cl) >= HUE_EXTENT * ref
-    e = int(EDGE * W) if model.hue_upper is None else 0  # colour: the lips' hue bounds the mouth
-    if e:
-        strong[:e] = False
-        strong[w - e :] = False
-    if MIN_RUN > 0 and strong.any():
+    if MIN_RUN > 0:
         # clearly open stretches narrower than MIN_RUN W, or much taller than wide, are noise
         # (stubble, a speck of shadow)
         d = np.diff(np.concatenate([[0], strong.astype(np.int8), [0]]))
         for a, b_ in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)):
             if b_ - a < MIN_RUN * W or b_ - a < TALL * gap[a:b_].max():
                 strong[a:b_] = False
+        if not strong.any():
+            return np.zeros((h, w), np.uint8)
     is_open = strong.copy()
-    if strong.any() and weak.any():
+    if weak.any():
         d = np.diff(np.concatenate([[0], weak.astype(np.int8), [0]]))
         for a, b_ in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)):
             if strong[a:b_].any():
@@ -324,6 +357,6 @@ def lip_mask(grey: np.ndarray, model: LipModel, hue: np.ndarray | None = None) -
         if w >= k:
             t = np.rint(cv2.medianBlur(t.astype(np.float32).reshape(1, -1), k)).ravel().astype(np.int64)
             b = np.rint(cv2.medianBlur(b.astype(np.float32).reshape(1, -1), k)).ravel().astype(np.int64)
-    rows = np.arange(h)[:, None]
+    rows = c["rows"]
     inside = (rows >= t[None, :]) & (rows < b[None, :]) & is_open[None, :]
-    return np.where(inside, 255, 0).astype(np.uint8)
+    return inside.view(np.uint8) * np.uint8(255)

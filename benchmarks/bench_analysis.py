@@ -1,23 +1,39 @@
-"""Speed and accuracy of the video analysis (``analysis/``), run by hand.
+"""Speed and accuracy of the video analysis (``analysis/``), both methods, run by hand.
 
-    .venv/bin/python benchmarks/bench_analysis.py [--quick]
+    .venv/bin/python benchmarks/bench_analysis.py [--quick] [--no-sweep]
+    .venv/bin/python benchmarks/bench_analysis.py --labels
+
+Speed (default):
 
 1. Builds a 1080p test video in a temporary folder: the TaL lip close-up (shared data, 302x230,
    60 fps, mouth ~195 px) enlarged 4.1x (bicubic) so that the mouth is 800 px wide, mp4v.
-2. Work-width sweep: the box crops of that video are decoded once and held in memory; the
-   analysis alone (no decoding) is timed on one OpenCV thread at several work widths, and each
-   run's metrics are compared with the full-resolution run (kernel 11 px at 800 px): per frame
-   (median and 95th percentile of the relative error, frames whose largest opening is at least
-   0.005 W^2) and per curve (mean absolute difference over the curve's maximum). The same on a
-   synthetic 800 px mouth drawn with anti-aliased edges (an opening that grows, with a central
-   bridge that breaks: two openings, then one).
-3. The naive pipeline (full resolution, kernel 11) on a 1000x500 crop, for reference.
+2. Both methods side by side (``lips``, the default, and ``threshold``), in one run: the analysis
+   alone (box crops decoded once and held in memory, one OpenCV thread, default work width) of
+   the 800 px mouth, and end to end on the 15 GRID clips with a given box; frames/s of each and
+   their ratio.
+3. Work-width sweep (default method): the analysis alone at several work widths, each run's
+   metrics compared with the full-resolution run: per frame (median and 95th percentile of the
+   relative error, frames whose largest opening is at least 0.005 W^2) and per curve (mean
+   absolute difference over the curve's maximum). The same on a synthetic 800 px mouth drawn with
+   anti-aliased edges (an opening that grows, with a central bridge that breaks). Then the naive
+   threshold pipeline (full resolution, kernel 11) on a 1000x500 crop, for reference.
 4. End to end on the 1080p file: decoding alone vs ``extract`` with a given box.
-5. End to end on the 15 GRID clips (360x288, 25 fps): decoding alone vs ``extract`` with a
-   given box (found once, untimed, by ``--box auto``), and with ``--box auto`` timed too.
+5. End to end on the GRID clips: decoding alone vs ``extract`` with a given box (found once,
+   untimed, by ``--box auto``), and with ``--box auto`` timed too.
 
-Prints a table per part and a final one-line summary. End-to-end timings alternate decoding-only
-and extract runs and keep the best of each, since other jobs may share the machine.
+Accuracy (``--labels``): per clip, both methods against the references of issue 11 --
+
+* ``tal80dlc`` hand labels: the height of the largest opening against the labelled largest
+  aperture, both over the labelled mouth width (median and 90th percentile of |error|, median
+  signed error, open/closed agreement with the label's ``open``), with the box from the labelled
+  corners and with ``--box auto`` (and the auto box's width against the labelled corner
+  distance on rest frames);
+* GRID: Pearson r of the total opening area with FaceMesh's inner-lip area, auto box and box
+  from the FaceMesh corners;
+* the TaL close-up with the defaults: width at frame 156, frames 16 and 96, rest frames.
+
+Prints a table per part and a final one-line summary. End-to-end timings alternate runs and keep
+the best of each, since other jobs may share the machine.
 """
 
 from __future__ import annotations
@@ -36,11 +52,15 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from analysis import auto_box, extract  # noqa: E402
+from analysis.roi import box_from_corners  # noqa: E402
 from analysis.video import iter_frames  # noqa: E402
 from jaxlips.shared_data import shared_path  # noqa: E402
 
 TAL = shared_path("data", "real", "tal", "tal80_70ms_003_cal_lips.mp4")
 GRID = sorted(shared_path("data", "real", "grid").glob("*.mpg"))
+TAL80 = shared_path("data", "real", "tal80dlc")
+FACEMESH = shared_path("data", "real", "grid", "facemesh")
+METHODS = ("lips", "threshold")
 TAL_BOX = (60, 45, 195, 175)  # hand-placed on frame 0 (corners at x = 60 and 255)
 SCALE = 800 / 195  # mouth exactly 800 px wide
 
@@ -140,15 +160,13 @@ def sweep(label: str, crops: list[np.ndarray], reps: int) -> dict:
     n = len(crops)
     h, w = crops[0].shape[:2]
     _, full = best_of(1, lambda: extract(crops, box=(0, 0, w, h), work_width=None, check_mouth=False))
-    thr = full.info["threshold"]
-    print(f"\nwork-width sweep, {label}: threshold {thr} (auto at full resolution, then fixed); "
+    print(f"\nwork-width sweep ({full.info['method']}, calibrated per run), {label}: "
           f"{int((full.area >= 0.005).sum())}/{n} frames with an opening >= 0.005 W^2")
     print("work px  kernel  analysis fps |  per frame median/p95 rel. error, and curve mean|d|/max")
     print("                              |  area                    width                   height")
     rows = {}
     for ww in (100, 133, 160, 200, 266, 400, None):
-        dt, cur = best_of(reps, lambda: extract(crops, box=(0, 0, w, h), threshold=thr,
-                                                 work_width=ww, check_mouth=False))
+        dt, cur = best_of(reps, lambda: extract(crops, box=(0, 0, w, h), work_width=ww, check_mouth=False))
         e = rel_errors(full, cur)
         rows[ww] = (n / dt, e, cur.info["work_width"])
         fmt = lambda t: f"{100 * t[0]:5.2f}/{100 * t[1]:5.2f}, {100 * t[2]:5.2f}%"  # noqa: E731
@@ -157,11 +175,125 @@ def sweep(label: str, crops: list[np.ndarray], reps: int) -> dict:
     return rows
 
 
+def side_by_side(crops: list[np.ndarray], reps: int) -> dict:
+    """Analysis alone of the 800 px mouth (default work width), both methods alternating."""
+    h, w = crops[0].shape[:2]
+    run = {m: (lambda m=m: extract(crops, box=(0, 0, w, h), method=m, check_mouth=False)) for m in METHODS}
+    t_l, t_t, _ = best_pair(reps, run["lips"], run["threshold"])
+    return {"lips": len(crops) / t_l, "threshold": len(crops) / t_t}
+
+
+def grid_side_by_side(reps: int) -> dict:
+    """End to end on the GRID clips with a given box (found once, untimed), both methods."""
+    boxes = {p: auto_box(p).box for p in GRID}
+    frames, tot = 0, {m: 0.0 for m in METHODS}
+    for p in GRID:
+        t_l, t_t, c = best_pair(reps, lambda: extract(p, box=boxes[p], method="lips"),
+                                lambda: extract(p, box=boxes[p], method="threshold"))
+        frames += len(c)
+        tot["lips"] += t_l
+        tot["threshold"] += t_t
+    return {m: frames / tot[m] for m in METHODS} | {"frames": frames}
+
+
+def _rows(path: Path) -> list[dict]:
+    import csv
+
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def labels() -> int:
+    """Per-clip accuracy of both methods against tal80dlc labels, GRID FaceMesh and the TaL clip."""
+    names = sorted(p.stem for p in (TAL80 / "labels").glob("*.csv"))
+    print(f"tal80dlc: {len(names)} labelled clips; |e| = |height - labelled largest aperture| / labelled width")
+    allerr = {(m, k): [] for m in METHODS for k in ("label", "auto")}
+    allagree = {key: [] for key in allerr}
+    boxw = []
+    hdr = "clip       frames | " + " | ".join(f"{m:>9} {k:<5} med|e|  p90|e|  bias  agree" for m in METHODS for k in ("label", "auto"))
+    print(hdr + " | auto box w/W-1")
+    for name in names:
+        rows = _rows(TAL80 / "labels" / f"{name}.csv")
+        frames = list(iter_frames(TAL80 / "videos" / f"{name}.avi"))
+        med = lambda k: float(np.median([float(r[k]) for r in rows]))  # noqa: E731
+        y = float(np.median([0.5 * (float(r["leftLip_y"]) + float(r["rightLip_y"])) for r in rows]))
+        h, w = frames[0].image.shape[:2]
+        label_box = box_from_corners(med("leftLip_x"), med("rightLip_x"), y, w, h)
+        cells = []
+        for m in METHODS:
+            for kind, box in (("label", label_box), ("auto", "auto")):
+                c = extract(frames, box=box, method=m)
+                e, a = [], []
+                for r in rows:
+                    i, W = int(r["frame"]), float(r["mouth_width_px"])
+                    lab = max(float(r[k]) for k in ("aperture_left_px", "aperture_mid_px", "aperture_right_px"))
+                    e.append(c.height[i] * c.mouth_width_px / W - lab / W)
+                    a.append(bool(int(r["open"])) == bool(c.count[i] > 0))
+                e = np.array(e)
+                allerr[m, kind] += e.tolist()
+                allagree[m, kind] += a
+                cells.append(f"{np.median(np.abs(e)):16.3f}  {np.percentile(np.abs(e), 90):6.3f} "
+                             f"{np.median(e):+5.2f}  {np.mean(a):5.2f}")
+                if m == "lips" and kind == "auto":
+                    rest = [float(r["mouth_width_px"]) for r in rows if r["open"] == "0"] or [
+                        float(r["mouth_width_px"]) for r in rows]
+                    boxw.append(c.box.w / np.median(rest) - 1)
+        print(f"{name:<10} {len(rows):>6} | " + " | ".join(cells) + f" | {boxw[-1]:+.2f}")
+    cells = []
+    for key in allerr:
+        e = np.array(allerr[key])
+        cells.append(f"{np.median(np.abs(e)):16.3f}  {np.percentile(np.abs(e), 90):6.3f} "
+                     f"{np.median(e):+5.2f}  {np.mean(allagree[key]):5.2f}")
+    bw = np.abs(boxw)
+    print(f"{'ALL':<10} {len(allerr['lips', 'label']):>6} | " + " | ".join(cells)
+          + f" | within 5 %: {(bw <= 0.05).sum()}/{len(bw)}, median {np.median(bw):.2f}")
+    print("(issue 11 targets: median |e| <= 0.02, p90 <= 0.05, agreement >= 0.95, auto box within 5 %)")
+
+    print("\nGRID: Pearson r of the total opening area with FaceMesh's inner-lip area (target >= 0.9)")
+    print("clip      " + "  ".join(f"{m:>9}/{k:<8}" for m in METHODS for k in ("auto", "facemesh")))
+    rs = {}
+    for path in sorted(FACEMESH.glob("*.csv")):
+        rows = _rows(path)
+        ok = np.array([r["face"] == "1" and r["inner_area_px2"] != "" for r in rows])
+        ref = np.array([float(r["inner_area_px2"]) if o else np.nan for r, o in zip(rows, ok)])
+        med = lambda k: float(np.median([float(r[k]) for r, o in zip(rows, ok) if o]))  # noqa: E731
+        frames = list(iter_frames(GRID[0].parent / f"{path.stem}.mpg"))
+        h, w = frames[0].image.shape[:2]
+        fm_box = box_from_corners(med("left_corner_x"), med("right_corner_x"),
+                                  0.5 * (med("left_corner_y") + med("right_corner_y")), w, h)
+        out = []
+        for m in METHODS:
+            for box in ("auto", fm_box):
+                c = extract(frames, box=box, method=m)
+                a = c.total_area * c.mouth_width_px**2
+                n = min(len(a), len(ref))
+                out.append(float(np.corrcoef(a[:n][ok[:n]], ref[:n][ok[:n]])[0, 1]))
+        rs[path.stem] = out
+        print(f"{path.stem:<9} " + "  ".join(f"{v:18.3f}" for v in out))
+    others = np.array([v for k, v in rs.items() if k != "swiz3n"])
+    print("min/median without swiz3n (moustache, known failure): "
+          + "  ".join(f"{others[:, j].min():.2f}/{np.median(others[:, j]):.2f}" for j in range(others.shape[1])))
+
+    print("\nTaL close-up, default options (targets: frame 156 >= 0.7 W, 16 and 96 open, rest closed)")
+    rest = list(range(0, 10)) + list(range(126, 129)) + list(range(272, 298))
+    for m in METHODS:
+        c = extract(TAL, method=m)
+        print(f"{m:>9}: width at 156 {c.width[156]:.2f} W; count at 16/96 {c.count[16]}/{c.count[96]}; "
+              f"rest frames with an opening {int((c.count[rest] > 0).sum())}/{len(rest)}")
+    return 0
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="fewer frames and repeats (smoke run)")
-    ap.add_argument("--no-sweep", action="store_true", help="skip the work-width sweep (parts 2-3)")
+    ap.add_argument("--no-sweep", action="store_true", help="skip the work-width sweep (part 3)")
+    ap.add_argument("--labels", action="store_true",
+                    help="accuracy instead of speed: per-clip figures of both methods against the "
+                    "tal80dlc hand labels, GRID FaceMesh and the TaL close-up")
     args = ap.parse_args()
+    if args.labels:
+        cv2.setNumThreads(1)
+        return labels()
     if not TAL.exists():
         raise SystemExit(f"shared data missing: {TAL}")
     n_max = 120 if args.quick else 298
@@ -179,7 +311,12 @@ def main() -> int:
         crops = [f.image[y : y + h, x : x + w].copy() for f in iter_frames(big)]
         n = len(crops)
 
-        # 2. work-width sweep (analysis only)
+        # 2. both methods side by side
+        sbs = side_by_side(crops, reps)
+        print(f"\nanalysis alone, 800 px mouth, 1 thread: lips {sbs['lips']:.0f} fps, threshold "
+              f"{sbs['threshold']:.0f} fps (lips/threshold {sbs['lips'] / sbs['threshold']:.2f})")
+
+        # 3. work-width sweep (analysis only)
         if args.no_sweep:
             rows = syn_rows = None
             naive_fps = float("nan")
@@ -201,6 +338,10 @@ def main() -> int:
         over_1080 = e2e_t / dec_t - 1
         print(f"\n1080p end to end ({n_dec} frames): decode only {n_dec / dec_t:.0f} fps, "
               f"extract {n_dec / e2e_t:.0f} fps, analysis adds {100 * over_1080:.1f} %")
+
+    gsbs = grid_side_by_side(reps)
+    print(f"\nGRID end to end with a given box ({gsbs['frames']} frames): lips {gsbs['lips']:.0f} fps, "
+          f"threshold {gsbs['threshold']:.0f} fps (lips/threshold {gsbs['lips'] / gsbs['threshold']:.2f})")
 
     # 5. GRID end to end
     boxes = {p: auto_box(p).box for p in GRID}
@@ -227,7 +368,8 @@ def main() -> int:
                       f"{naive_fps:.0f} fps); median per-frame error vs full res area/width/height "
                       f"{med(e200)}% (TaL) {med(syn_rows[200][1])}% (synthetic)")
     print(
-        f"\nSUMMARY {sweep_text} | 1080p end to end +{100 * over_1080:.1f}% over decoding | GRID end "
+        f"\nSUMMARY both methods (lips/threshold): 800 px analysis {sbs['lips']:.0f}/{sbs['threshold']:.0f} fps, "
+        f"GRID end to end {gsbs['lips']:.0f}/{gsbs['threshold']:.0f} fps | {sweep_text} | 1080p end to end +{100 * over_1080:.1f}% over decoding | GRID end "
         f"to end {grid_fps:.0f} fps (+{100 * over_grid:.1f}%) | load {load[0]:.2f}"
     )
     return 0
