@@ -42,7 +42,8 @@ Per frame and column ``x``:
    tapering ends, towards the corners); closed holes of up to ``HOLE`` W inside an opening are
    filled, and the edges median-filtered across columns.
 
-The open columns' intervals form the opening mask, measured like the threshold's mask (top-level
+The open columns' intervals, less ``REST_TAKE`` of the rest gap (half from each edge), form the
+opening mask, measured like the threshold's mask (top-level
 contours, specks dropped, :mod:`analysis.metrics`): lips touching between two open stretches give
 two openings.
 
@@ -54,7 +55,7 @@ largest opening against the labelled largest aperture, both over the labelled mo
 candidate                                               median|e|   p90|e|   bias   open/closed
 =====================================================  ==========  =======  =====  ==========
 dark threshold (the paper's, automatic)                 0.116       0.231    -0.12  0.60
-this rule                                               0.034       0.134    -0.02  0.88
+this rule                                               0.028       0.139    -0.00  0.88
 first walk (fixed rest gap, ALPHA 0.5, no hysteresis)   0.044       0.144    -0.03  0.87
 per-column shift of the rest lips' profile (NCC)        0.050       0.21     +0.00  0.82
 strongest vertical gradients around the seed            0.060       0.17     +0.01  0.76
@@ -101,6 +102,7 @@ HUE_EXTENT = 0.5
 HUE_SEED = 0.3
 HUE_ROWS = 0.02
 HOLE = 0.01
+REST_TAKE = 0.5
 LINE_SMOOTH = 0.15
 LINE_TOL = 1.0
 WEAK_GAP = 1.0
@@ -356,8 +358,10 @@ def lip_mask(grey: np.ndarray, model: LipModel, hue: np.ndarray | None = None) -
         for a, b_ in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)):
             if strong[a:b_].any():
                 is_open[a:b_] = True
-    # the rest gap is taken off symmetrically: half from each edge
-    half = 0.5 * rg
+    # the opening's rows: REST_TAKE of the rest gap is taken off, half from each edge (the whole
+    # of it decides open or closed; taking all of it off the height biases heights by -0.02 W on
+    # the tal80dlc labels, half of it by 0.00)
+    half = 0.5 * REST_TAKE * rg
     t = np.ceil(top + half).astype(np.int64)
     b = np.floor(bottom - half).astype(np.int64)
     b = np.maximum(b, t + 1)  # an open column is at least a pixel high

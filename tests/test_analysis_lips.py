@@ -137,10 +137,10 @@ def test_tal80dlc_heights_against_hand_labels(tal80dlc):
     print(f"lips: median |e| {np.median(e):.4f} p90 {np.percentile(e, 90):.4f} agree {agree.mean():.3f}; "
           f"threshold: {np.median(e_thr):.4f} {np.percentile(e_thr, 90):.4f} {agree_thr.mean():.3f}")
     assert len(e) >= 140
-    # measured: lips 0.034 / 0.134 / 0.884, threshold 0.116 / 0.231 / 0.603 (issue 11's targets:
+    # measured: lips 0.028 / 0.139 / 0.884, threshold 0.116 / 0.231 / 0.603 (issue 11's targets:
     # 0.02 / 0.05 / 0.95, not reached: teeth as grey as the lips stop the walk, see inner_lip)
-    assert np.median(e) <= 0.04 and np.percentile(e, 90) <= 0.15 and agree.mean() >= 0.87
-    assert np.median(e) < 0.35 * np.median(e_thr) and agree.mean() > agree_thr.mean() + 0.25
+    assert np.median(e) <= 0.032 and np.percentile(e, 90) <= 0.15 and agree.mean() >= 0.87
+    assert np.median(e) < 0.3 * np.median(e_thr) and agree.mean() > agree_thr.mean() + 0.25
 
 
 def test_tal80dlc_auto_box_is_on_the_mouth(tal80dlc):
