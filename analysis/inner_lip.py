@@ -65,11 +65,12 @@ strongest vertical gradients around the seed            0.060       0.17     +0.
 (median 0.02, p90 0.05, 95 % agreement): on greyscale close-ups where the teeth are as grey as
 the lips (082_aud, 057_aud, 080_aud) the walk stops at the teeth and the opening is measured
 0.1-0.2 W too low, or missed. GRID (colour, ~45 px mouths), Pearson r of the total area with
-FaceMesh's inner-lip area, auto box / FaceMesh-corner box: 0.91-0.98 / 0.88-0.98 on the ten
-clips other than the moustached swiz3n (0.22 / 0.44), median 0.95 / 0.96 (below 0.9: bbaf2n
-0.89 and brbk7n 0.88 with the FaceMesh box); the threshold 0.25-0.79 / 0.29-0.83. Where the
-darkest pixel of a colour column has no lip on both sides (the shadow under the lower lip), the
-least red pixel of the band (teeth) is the seed instead. The TaL close-up: frame 156 spans 0.97 W, frames 16 and 96 open, the rest
+FaceMesh's inner-lip area, auto box / FaceMesh-corner box: 0.91-0.99 / 0.89-0.99 on the ten
+clips other than the moustached swiz3n (0.31 / 0.40), median 0.96 / 0.97 (below 0.9: brbk7n
+0.89 with the FaceMesh box); the threshold 0.25-0.79 / 0.29-0.83. Where the darkest pixel of a
+colour column has no lip on both sides (the shadow under the lower lip, or dark lips around
+bright teeth), the least red pixel of the band (teeth) is the seed instead, and a lip there is
+any run of lip-red pixels not brighter than the lips. The TaL close-up: frame 156 spans 0.97 W, frames 16 and 96 open, the rest
 frames (0-9, 126-128, 272-297) closed. The simulator's renders (tests/test_render_scenarios.py):
 heights within 0.003 W, widths within 0.006 W of the soft metrics on resolved frames.
 """
@@ -308,9 +309,15 @@ def lip_columns(grey: np.ndarray, model: LipModel, hue: np.ndarray | None = None
     if colour and not found.all():
         # where the darkest pixel has no lip on both sides (a shadow under the lower lip), the
         # least red pixel of the band (teeth, a grey inner mouth) is the seed
+        # and a lip is any run of lip-red pixels not brighter than the lips (lit from above,
+        # lips can be darker than their rest level around bright teeth)
         seed2 = np.argmin(hh + c["off"], axis=0)
-        up2 = run_up & (rows < seed2[None, :])
-        lo2 = run_lo & (rows > seed2[None, :])
+        hue_up = (is_lip_hue & (g <= c["up_hi"])).view(np.uint8)
+        r2_up = cv2.erode(hue_up, ker, anchor=(0, k - 1), borderType=cv2.BORDER_CONSTANT, borderValue=1) > 0
+        r2_lo = cv2.erode(is_lip_hue.view(np.uint8), ker, anchor=(0, 0), borderType=cv2.BORDER_CONSTANT,
+                          borderValue=1) > 0
+        up2 = r2_up & (rows < seed2[None, :])
+        lo2 = r2_lo & (rows > seed2[None, :])
         found2 = up2.any(axis=0) & lo2.any(axis=0) & ~found
         if found2.any():
             seed = np.where(found2, seed2, seed)

@@ -24,7 +24,7 @@ LABELLED = ["005_xaud", "006_xaud", "018_xaud", "042_sil", "043_sil", "048_aud",
             "065_aud", "076_aud", "080_aud", "082_aud"]
 FACEMESH = ["bbaf2n", "bbbm2p", "brbk7n", "lbax4n", "lwbsza", "pbbp4p", "pbib8p", "pwij3p", "sbbbzp",
             "swiz3n", "swwp2s"]
-KNOWN_FAILURE = {"swiz3n": "moustached speaker: r = 0.22 (auto box) and 0.44 (FaceMesh box); the threshold method fails too (-0.28, -0.25)"}
+KNOWN_FAILURE = {"swiz3n": "moustached speaker: r = 0.31 (auto box) and 0.40 (FaceMesh box); the threshold method fails too (-0.28, -0.25)"}
 
 
 def read_rows(path):
@@ -220,12 +220,13 @@ def test_grid_area_follows_facemesh(grid_r):
     # the known failure is reported, and stays one
     assert set(KNOWN_FAILURE) <= set(lips) and all(lips[n] < 0.5 for n in KNOWN_FAILURE)
     others = [n for n in lips if n not in KNOWN_FAILURE]
-    # measured (the lower of auto and FaceMesh box): lips 0.88-0.97 (median 0.95; below 0.9 only
-    # with the FaceMesh box: bbaf2n 0.89, brbk7n 0.88), threshold 0.25-0.79 (median 0.47);
-    # issue 11's target 0.9; with the auto box alone every clip is >= 0.9
-    assert min(lips[n] for n in others) >= 0.85
+    # measured (the lower of auto and FaceMesh box): lips 0.89-0.99 (median 0.96; below 0.9 only
+    # brbk7n with the FaceMesh box, 0.893), threshold 0.25-0.79 (median 0.47); issue 11's target
+    # 0.9; with the auto box alone every clip is >= 0.9
+    assert min(lips[n] for n in others) >= 0.87
+    assert sum(lips[n] < 0.9 for n in others) <= 1
     assert min(r["lips", "auto"] for n, r in grid_r.items() if n not in KNOWN_FAILURE) >= 0.9
-    assert np.median([lips[n] for n in others]) >= 0.93
+    assert np.median([lips[n] for n in others]) >= 0.94
     assert np.median([lips[n] for n in others]) > np.median([thr[n] for n in others]) + 0.3
 
 
