@@ -35,8 +35,12 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("input", nargs="?", default=None,
                    help="a video, or a curves CSV written by 'jaxlips extract' (default: the synthetic demo)")
     p.add_argument("--box", default="auto", help="mouth box for a video: 'auto' or x,y,w,h (left/right edges on the corners)")
-    p.add_argument("--threshold", default="auto", help="grey threshold for a video: 'auto' or 1-255")
-    p.add_argument("--teeth", action="store_true", help="teeth suppression in the video analysis")
+    p.add_argument("--method", choices=("lips", "threshold"), default=None,
+                   help="video analysis, as 'jaxlips extract': 'lips' (default: the opening between the inner lip "
+                        "edges) or 'threshold' (the paper's dark threshold; the default when --threshold N is given)")
+    p.add_argument("--threshold", default="auto",
+                   help="--method threshold: grey threshold for a video, 'auto' (default) or 1-255")
+    p.add_argument("--teeth", action="store_true", help="--method threshold: teeth suppression in the video analysis")
     p.add_argument("--hull", action="store_true", help="convex hull of each opening in the video analysis")
     p.add_argument("--scenario", choices=("single", "double"), default="single",
                    help="glue pattern: uniform ('single') or with a central sticky patch ('double')")
@@ -133,8 +137,9 @@ def run_fit(args: argparse.Namespace) -> int:
             curves = read_csv(path)
         else:
             threshold = args.threshold if args.threshold == "auto" else int(args.threshold)
-            print(f"extracting the mouth-opening curves of {path} ...", file=sys.stderr)
-            curves = extract(path, box=args.box, threshold=threshold, teeth=args.teeth, hull=args.hull)
+            method = args.method or ("threshold" if threshold != "auto" else "lips")
+            print(f"extracting the mouth-opening curves of {path} (method {method}) ...", file=sys.stderr)
+            curves = extract(path, box=args.box, method=method, threshold=threshold, teeth=args.teeth, hull=args.hull)
         target = Target.from_curves(curves, source=str(path))
         dts = np.diff(target.t)
         fps = float(np.clip(round(1.0 / np.median(dts)), 10, 120))
