@@ -33,7 +33,7 @@ from fitting.synthetic import TRUE_PARAMETERS, synthetic_video  # noqa: E402
 from jaxlips.mesh import mouth_mesh  # noqa: E402
 
 NAMES = ("glue_strength", "evaporation_rate", "muscle_gain")
-FPS, DT_MAX = 60.0, 2e-5
+FPS, DT_MAX = 60.0, None  # None: the mesh's default step
 
 
 def setup(resolution):

@@ -3,7 +3,7 @@
     .venv/bin/python benchmarks/bench_lips.py [--resolution paper] [--duration 1.0] [--jac-duration 0.1]
 
 Wall time of ``--duration`` s of simulated time of the ``single`` scenario (float32, 60 fps,
-Δt = 1/(60·1667) ≈ 9.998e-6 s), timed on a second, compiled call (the first, with its compile, is reported too), and the cost of the 2-parameter forward-mode Jacobian (glue_scale, evaporation_rate; vmap
+the default step of the mesh, see jaxlips.scene), timed on a second, compiled call (the first, with its compile, is reported too), and the cost of the 2-parameter forward-mode Jacobian (glue_scale, evaporation_rate; vmap
 of two JVPs in turn, smooth damage at the default τ) relative to a smooth forward run of ``--jac-duration`` s.
 The timed 1 s run is the preset as the CLI runs it (hard switch). Also prints the nonsticky opening
 height at 0.3 s (muscle calibration) when ``--calibrate`` is given.

@@ -58,8 +58,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=None, help="length of the fitted window (s; default: to the end)")
     p.add_argument("--rise", type=float, default=None, help="muscle activation ramp (s; default 1.0)")
     p.add_argument("--dt-max", type=float, default=None,
-                   help="largest time step (s; default the paper's 1e-5, the synthetic demo on the coarse mesh 2e-5: "
-                        "its critical step is 2.17e-5)")
+                   help="largest time step (s; default the mesh's, set by its tissue: coarse 1.9e-4, medium "
+                        "1.25e-4, paper 1.02e-4)")
     p.add_argument("--no-search", action="store_true", help="start LM at the start values (no grid search first)")
     p.add_argument("--out", type=Path, default=None, help="output folder for params.json, curves.csv, fit.png")
     p.add_argument("--video", action="store_true", help="also render the fitted mouth to DIR/fitted.mp4")
@@ -108,10 +108,8 @@ def run_fit(args: argparse.Namespace) -> int:
             raise FitError(f"--out {args.out} exists and is not a folder")
     start = _parse_start(args.start)
     rise = OPENING_RISE if args.rise is None else float(args.rise)
-    if args.dt_max is None:
-        args.dt_max = 2e-5 if (args.input is None and args.resolution == "coarse") else 1e-5
-    if not 0 < args.dt_max <= 1e-4:
-        raise FitError(f"--dt-max must be in (0, 1e-4] s, got {args.dt_max}")
+    if args.dt_max is not None and not 0 < args.dt_max <= 5e-4:
+        raise FitError(f"--dt-max must be in (0, 5e-4] s, got {args.dt_max}")
     if not (np.isfinite(args.tolerance) and args.tolerance > 0):
         raise FitError(f"--tolerance must be a positive number, got {args.tolerance}")
     if args.max_steps < 1:

@@ -94,7 +94,7 @@ OPENING_RISE = 1.0
 
 
 def fit_scene(scenario: str, mesh, *, fps: float, dtype=jnp.float32, rise: float = OPENING_RISE,
-              dt_max: float = 1e-5, **params) -> Scene:
+              dt_max: float | None = None, **params) -> Scene:
     """The smooth (differentiable) scene a fit starts from: the ``scenario`` preset on ``mesh`` at
     ``fps`` with the fitting ramp ``rise``; ``params``: glue_strength, evaporation_rate, onset,
     muscle_gain, lambda_max overrides."""

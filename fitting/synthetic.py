@@ -51,7 +51,7 @@ def synthetic_video(
     mouth_px: int = 240,
     video: str | os.PathLike | None = None,
     dtype=jnp.float32,
-    dt_max: float = 1e-5,
+    dt_max: float | None = None,
     rise: float = OPENING_RISE,
 ) -> SyntheticVideo:
     """Simulate ``scenario`` with ``truth`` (glue_strength, evaporation_rate, optionally onset and

@@ -262,6 +262,26 @@ class LipMesh:
         lower = self.node_id(ii, self.slit_row, kk).ravel()
         return upper, lower
 
+    def slit_pairs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The slit row's node pairs: every element of the slit row (saliva inside the mouth, tissue
+        beyond the corners) joins a lower node (y = −t/2) to the upper node above it (y = +t/2) along
+        its four across-row edges.
+
+        Returns:
+            pairs: (P, 2) node ids (lower, upper), ordered by node id of the lower node.
+            elements: (Z,) ids of the slit-row elements, ascending.
+            pair_of: (Z, 4) the pair ids of each element's across-row edges (corners 0-3, 1-2, 4-7, 5-6).
+        """
+        nx, ny, _ = self.grid_shape
+        j = (self.elements[:, 0] // (nx + 1)) % (ny + 1)
+        elements = np.flatnonzero(j == self.slit_row)
+        lo = self.elements[elements][:, [0, 1, 4, 5]]
+        up = self.elements[elements][:, [3, 2, 7, 6]]
+        key, inverse = np.unique(lo.ravel(), return_inverse=True)
+        upper_of = np.empty_like(key)
+        upper_of[inverse] = up.ravel()
+        return np.stack([key, upper_of], axis=1), elements, inverse.reshape(lo.shape)
+
     def summary(self) -> str:
         """A few lines describing the mesh."""
         from .hexahedra import smallest_edge

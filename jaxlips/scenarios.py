@@ -37,7 +37,10 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
-__all__ = ["Scenario", "SCENARIOS", "scenario_scene", "run_scenario", "broken_time", "add_parser", "run_simulate"]
+__all__ = [
+    "Scenario", "SCENARIOS", "scenario_scene", "run_scenario", "broken_time", "with_rest", "soft_curves",
+    "add_parser", "run_simulate",
+]
 
 
 @dataclass(frozen=True)
@@ -152,23 +155,26 @@ def run_scenario(
     dtype="float32",
     hard: bool = True,
     progress: bool = False,
+    formulation: str = "scaled",
     **overrides,
 ) -> dict:
     """Simulate a preset; if ``out`` is given write ``out/NAME.npz`` and ``out/NAME.json``.
 
     With ``progress``, the frame count is reported on stderr about every tenth of the run.
+    ``formulation``: ``"scaled"`` (default) or ``"reference"`` (:func:`jaxlips.scene.make_scene`).
     Returns the summary dict (plus ``"trajectory"`` arrays under the key ``"arrays"``).
     """
     import jax
     import jax.numpy as jnp
 
     from .mesh import mouth_mesh
-    from .scene import simulate
+    from .scene import simulate, stable_step_estimate
 
     if dtype == "float64":
         jax.config.update("jax_enable_x64", True)
     mesh = mouth_mesh(resolution)
-    scene, sc = scenario_scene(name, mesh, fps=fps, hard=hard, dtype=jnp.dtype(dtype), **overrides)
+    scene, sc = scenario_scene(name, mesh, fps=fps, hard=hard, dtype=jnp.dtype(dtype), formulation=formulation,
+                               **overrides)
     duration = sc.duration if duration is None else float(duration)
     t0 = _time.perf_counter()
     traj = simulate(scene, duration, progress=progress)
@@ -189,6 +195,8 @@ def run_scenario(
         "nodes": int(mesh.num_nodes),
         "fps": fps,
         "dt": scene.dt,
+        "formulation": scene.formulation,
+        "stable_dt_estimate": stable_step_estimate(scene, mesh),
         "steps_per_frame": scene.steps_per_frame,
         "frames": int(len(time)),
         "duration": float(len(time) / fps),
@@ -229,7 +237,7 @@ def run_scenario(
     return summary
 
 
-def _with_rest(mesh, u, damage, initial_damage, time, fps):
+def with_rest(mesh, u, damage, initial_damage, time):
     """Positions (F+1, N, 3), damage (F+1, S) and times (F+1,) with the rest frame first."""
     pos = np.concatenate([np.asarray(mesh.nodes)[None], np.asarray(mesh.nodes)[None] + u])
     dam = np.concatenate([np.asarray(initial_damage, damage.dtype)[None], damage])
@@ -333,6 +341,11 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--initial-moisture", type=float, default=None)
     p.add_argument("--dtype", choices=("float32", "float64"), default="float32")
     p.add_argument(
+        "--reference", action="store_true",
+        help="the reference formulation: the saliva as plain solid elements at dt = 1e-5 s (about 10x slower); "
+        "default: the slit row's selective mass scaling at the tissue's time step",
+    )
+    p.add_argument(
         "--smooth", action="store_true",
         help="smooth (differentiable) damage at the default temperature instead of the hard switch",
     )
@@ -361,6 +374,7 @@ def run_simulate(args: argparse.Namespace) -> int:
             dtype=args.dtype,
             hard=not args.smooth,
             progress=True,
+            formulation="reference" if args.reference else "scaled",
             glue_strength=args.glue_strength,
             evaporation_rate=args.evaporation_rate,
             lambda_max=args.lambda_max,
@@ -380,7 +394,8 @@ def run_simulate(args: argparse.Namespace) -> int:
             )
         except ValueError as exc:
             raise JaxlipsError(str(exc)) from exc
-    brief = {k: summary[k] for k in ("scenario", "frames", "dt", "steps_per_frame", "wall_time_s", "mouth_width")}
+    brief = {k: summary[k] for k in ("scenario", "frames", "formulation", "dt", "stable_dt_estimate", "steps_per_frame",
+                                     "wall_time_s", "mouth_width")}
     brief["max_opening_over_width"] = max(summary["max_opening_per_frame"]) / summary["mouth_width"]
     brief["files"] = summary.get("files", []) + render_files
     if "natural_box" in summary:
@@ -397,7 +412,7 @@ def _render_outputs(args, summary, mesh, u, damage, time, d0) -> list[str]:
     if args.mouth_px < 16:
         raise ValueError(f"--mouth-px must be at least 16, got {args.mouth_px}")
     camera = Camera.around_mouth(mesh, args.mouth_px)
-    pos, dam, t = _with_rest(mesh, u, damage, d0, time, args.fps)
+    pos, dam, t = with_rest(mesh, u, damage, d0, time)
     files = []
     summary["camera"] = {k: getattr(camera, k) for k in ("x0", "y0", "pixel", "width", "height")}
     summary["camera"]["mouth_px"] = int(args.mouth_px)

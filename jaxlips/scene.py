@@ -6,10 +6,27 @@ mass damping 80 1/s; hourglass κ = 0.075; posterior surface and outer border fi
 the saliva layer (element ids, reference normals, glue field), the moisture model, the muscles and
 the damage temperature. :func:`simulate` runs it and keeps one state per video frame.
 
+Formulations (:data:`FORMULATIONS`): ``"scaled"`` (default) gives the slit row's node pairs added
+inertia on their relative motion only (:mod:`jaxlips.slit_inertia`: the thin saliva layer and the
+thin tissue beyond the corners no longer set the step), so the step is set by the rest of the model;
+``"reference"`` is the saliva as plain solid elements with lumped masses at the paper's Δt = 1e-5 s.
+Stable steps by power iteration (:func:`stable_time_step`, intact layer; reference → scaled): coarse
+7.7e-5 → 2.8e-4 s, medium 5.0e-5 → 1.8e-4 s, paper 3.9e-5 → 1.4e-4 s. What limits the scaled scenes
+is the saliva's hourglass control of its in-plane mode (pairs moving together, alternating along
+the mouth: a stiffness ∝ K/t² of the 0.3 mm layer) and, with the layer broken, the tissue's first rows
+(coarse 9.2e-4, medium 5.2e-4, paper 2.5e-4 s). That hourglass stiffness is part of the reference
+physics (an intact layer's back elements hold through it: giving it the in-plane size's stiffness
+opened the coarse ``single`` mouth to 0.26 W instead of the reference's 0.175 W), so it is kept.
+Default steps (:data:`DEFAULT_DT`, ~0.7 of the stable step): coarse 1.9e-4, medium 1.25e-4,
+paper 1.02e-4 s (other meshes: :func:`default_time_step`). Stable over glue 0.02–0.5, evaporation
+1–1000 /s, muscle gain 20–200 m/s² (paper mesh 20–150) and λ_max 1.2–3 (tests/test_timestep.py);
+beyond those gains the reference itself inverts elements, at the same instant as the scaled scene,
+whatever the step.
+
 Time step rule: the frame period 1/fps must be a whole number of steps, so
 ``steps_per_frame = ceil((1/fps) / dt_max)`` and ``dt = (1/fps) / steps_per_frame`` — the largest
-step ≤ ``dt_max`` (default 1e-5 s, the paper's) dividing the frame period. At 60 fps: 1667 steps per
-frame, Δt = 9.998e-6 s.
+step ≤ ``dt_max`` dividing the frame period. At 60 fps on the coarse mesh: 88 steps per frame,
+Δt = 1.894e-4 s; reference: 1667 steps per frame, Δt = 9.998e-6 s.
 
 Fitted parameters are array leaves: ``glue_scale`` (multiplies the glue field), ``lambda_max``,
 ``moisture.evaporation_rate``, ``moisture.initial``, ``muscles.gain``, ``muscles.onset``, ``tau``.
@@ -32,7 +49,8 @@ softening the layer well before λ_c, which blurs the double-opening behaviour, 
 bridge breaks much earlier, since the muscle activation is complete at 0.25 s).
 
 Order within one step n (t = nΔt): internal force with the saliva scaled by (1 − d_{n−1});
-central-difference update; then the damage is updated from the stretch at u_n: d_n =
+central-difference update (lumped, then the slit pairs' 2×2 correction with β scaled by
+(1 − d_{n−1}) too); then the damage is updated from the stretch at u_n: d_n =
 max(d_{n−1}, σ((λ(u_n) − λ_c(t_n))/τ)). (The damage acts on the force one step later.)
 """
 
@@ -47,7 +65,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike
 
-from .errors import SimulationError
+from .errors import SimulationError, UnstableTimeStepError
+from .hexahedra import hex_geometry
 from .mesh import SALIVA, LipMesh, mouth_mesh
 from .moisture import Moisture
 from .muscles import DEFAULT_MUSCLE_GAIN, DEFAULT_ONSET, DEFAULT_RISE, MuscleSet, default_muscles
@@ -61,8 +80,9 @@ from .saliva import (
     glue_field,
     layer_stretch,
 )
+from .slit_inertia import SlitInertia, apply_mass, correct_update, make_slit_inertia, solve_mass
 from .tled import BoundaryConditions, TLEDModel, _central_difference_coefficients, _internal_force_k, _Kernel
-from .tled import lumped_mass, make_model
+from .tled import critical_time_step, lumped_mass, make_model
 
 __all__ = [
     "Scene",
@@ -77,6 +97,13 @@ __all__ = [
     "DAMPING",
     "DEFAULT_LAMBDA_MAX",
     "DEFAULT_DT",
+    "default_time_step",
+    "REFERENCE_DT",
+    "FORMULATIONS",
+    "stable_time_step",
+    "stable_step_estimate",
+    "named_resolution",
+    "tissue_time_step",
     "OPEN_THRESHOLD",
     "open_segments",
     "count_openings",
@@ -87,14 +114,25 @@ TISSUE_BULK = 7000.0
 TISSUE_DENSITY = 1050.0
 DAMPING = 80.0
 HG_KAPPA = 0.075
-DEFAULT_DT = 1e-5
+#: Default time step (s) of the ``"scaled"`` formulation per named mouth mesh: ~0.7 of the stable
+#: step the power iteration finds there (:func:`stable_time_step`, intact layer: coarse 2.79e-4,
+#: medium 1.81e-4, paper 1.36e-4 s), which is set by the saliva's hourglass control of its in-plane
+#: mode, with the tissue next (see the module doc). Other meshes: :func:`default_time_step`.
+DEFAULT_DT = {"coarse": 1.9e-4, "medium": 1.25e-4, "paper": 1.02e-4}
+#: The default step of a mesh that is not one of the named ones, as a share of its stable step.
+STABLE_STEP_SHARE = 0.7
+#: Time step (s) of the reference formulation (the saliva as plain solid elements; the paper's Δt).
+REFERENCE_DT = 1e-5
+#: ``"scaled"``: selective mass scaling of the slit row at the tissue's step (default);
+#: ``"reference"``: today's solid saliva elements with lumped masses at Δt = 1e-5 s.
+FORMULATIONS = ("scaled", "reference")
 #: λ_max: λ_c = 1 + (λ_max − 1) g s. Calibrated so that the paper's glue values give its behaviour.
 DEFAULT_LAMBDA_MAX = 1.8
 #: A contour column is "open" where the opening (gap − rest gap) exceeds this (m).
 OPEN_THRESHOLD = 5e-4
 
 
-def frame_time_step(fps: float, dt_max: float = DEFAULT_DT) -> tuple[float, int]:
+def frame_time_step(fps: float, dt_max: float = REFERENCE_DT) -> tuple[float, int]:
     """(dt, steps_per_frame): the largest step ≤ dt_max that divides the frame period 1/fps."""
     if not (fps > 0 and math.isfinite(fps)):
         raise ValueError(f"fps must be positive, got {fps}")
@@ -103,6 +141,63 @@ def frame_time_step(fps: float, dt_max: float = DEFAULT_DT) -> tuple[float, int]
     period = 1.0 / fps
     n = max(1, math.ceil(period / dt_max * (1 - 1e-12)))
     return period / n, n
+
+
+def _material(mesh: LipMesh):
+    sal = np.asarray(mesh.region) == SALIVA
+    return (np.where(sal, SALIVA_MU, TISSUE_MU), np.where(sal, SALIVA_BULK, TISSUE_BULK),
+            np.where(sal, SALIVA_DENSITY, TISSUE_DENSITY))
+
+
+def tissue_time_step(mesh: LipMesh) -> tuple[float, int]:
+    """Element estimate min L/c (s) over the elements outside the slit row, and the element."""
+    mu, bulk, rho = _material(mesh)
+    _, slit, _ = mesh.slit_pairs()
+    others = np.setdiff1d(np.arange(mesh.num_elements), slit)
+    dt, e = critical_time_step(mesh.nodes, mesh.elements[others], mu[others], bulk[others], rho[others])
+    return dt, int(others[e])
+
+
+def named_resolution(mesh: LipMesh) -> str | None:
+    """The name of ``mesh`` if it is one of :func:`~jaxlips.mesh.mouth_mesh`'s named meshes with
+    the default geometry, else None."""
+    reference = {name: mouth_mesh(name) for name in DEFAULT_DT}
+    for name, ref in reference.items():
+        if ref.num_nodes == mesh.num_nodes and ref.num_elements == mesh.num_elements and np.array_equal(
+            ref.elements, mesh.elements
+        ) and np.allclose(ref.nodes, mesh.nodes, rtol=0, atol=1e-12):
+            return name
+    return None
+
+
+#: Stable steps (s) of the named meshes' intact scenes by :func:`stable_time_step` (float64, 400
+#: iterations), per formulation at its default step; tests/test_timestep.py checks them.
+STABLE_DT = {
+    "scaled": {"coarse": 2.79e-4, "medium": 1.81e-4, "paper": 1.36e-4},
+    "reference": {"coarse": 7.72e-5, "medium": 5.04e-5, "paper": 3.85e-5},
+}
+
+
+def stable_step_estimate(scene: "Scene", mesh: LipMesh) -> float:
+    """The stable step (s) of ``scene`` built on ``mesh``: :data:`STABLE_DT` for the named meshes,
+    else :func:`stable_time_step` (a power iteration, a few seconds)."""
+    name = named_resolution(mesh)
+    if name is not None:
+        return STABLE_DT[scene.formulation][name]
+    return stable_time_step(scene)
+
+
+def default_time_step(mesh: LipMesh, formulation: str = "scaled") -> float:
+    """The default ``dt_max`` (s): :data:`REFERENCE_DT` for ``"reference"``; for ``"scaled"``
+    :data:`DEFAULT_DT` on the named mouth meshes, else :data:`STABLE_STEP_SHARE` × the power-iteration
+    stable step of the mesh's scene (a few seconds to compute), at most the tissue's element estimate."""
+    if formulation == "reference":
+        return REFERENCE_DT
+    name = named_resolution(mesh)
+    if name is not None:
+        return DEFAULT_DT[name]
+    probe = make_scene(mesh, dt_max=0.5 * tissue_time_step(mesh)[0], dtype=jnp.float32)
+    return min(tissue_time_step(mesh)[0], STABLE_STEP_SHARE * stable_time_step(probe))
 
 
 class Scene(eqx.Module):
@@ -121,6 +216,8 @@ class Scene(eqx.Module):
         corners: (2, 3), mouth_width: natural mouth width (m).
         fps, steps_per_frame: video rate and steps per frame (dt = model.dt).
         hard: zero-temperature (hard switch) damage and exact moisture clamp.
+        inertia: the slit row's added relative inertia (:mod:`jaxlips.slit_inertia`), None for the
+            reference formulation. formulation: ``"scaled"`` or ``"reference"`` (:data:`FORMULATIONS`).
     """
 
     model: TLEDModel
@@ -138,10 +235,12 @@ class Scene(eqx.Module):
     upper_contour: Array
     lower_contour: Array
     corners: Array
+    inertia: SlitInertia | None
     mouth_width: float = eqx.field(static=True)
     fps: float = eqx.field(static=True)
     steps_per_frame: int = eqx.field(static=True)
     hard: bool = eqx.field(static=True, default=False)
+    formulation: str = eqx.field(static=True, default="scaled")
 
     @property
     def dt(self) -> float:
@@ -190,9 +289,10 @@ def make_scene(
     hard: bool = False,
     broken: bool = False,
     fps: float = 60.0,
-    dt_max: float = DEFAULT_DT,
+    dt_max: float | None = None,
     damping: float = DAMPING,
     dtype=jnp.float32,
+    formulation: str = "scaled",
 ) -> Scene:
     """Build a :class:`Scene`.
 
@@ -206,7 +306,15 @@ def make_scene(
             ``muscle_gain``, ``onset``, ``rise``).
         hard: hard-switch damage and exact moisture clamp (forward runs).
         broken: start with the whole layer broken (no stickiness at all: the ``nonsticky`` preset).
-        fps, dt_max: video rate and the largest allowed time step (see :func:`frame_time_step`).
+        fps, dt_max: video rate and the largest allowed time step (see :func:`frame_time_step`);
+            default :data:`DEFAULT_DT` (``"scaled"``) or :data:`REFERENCE_DT` (``"reference"``).
+        formulation: ``"scaled"`` (default: selective mass scaling of the slit row, the step set by
+            the tissue) or ``"reference"`` (the saliva as plain solid elements, lumped masses; needs
+            Δt ≤ ~2e-5 s).
+
+    Raises:
+        UnstableTimeStepError: Δt above the element estimate of the elements that set it (every
+            element for ``"reference"``, those outside the slit row for ``"scaled"``).
     """
     if isinstance(mesh, str):
         mesh = mouth_mesh(mesh)
@@ -215,12 +323,14 @@ def make_scene(
     if float(tau) < 0:
         raise ValueError(f"tau must be >= 0, got {tau}")
     hard = bool(hard or float(tau) == 0.0)
+    if formulation not in FORMULATIONS:
+        raise ValueError(f"formulation must be one of {', '.join(map(repr, FORMULATIONS))}, got {formulation!r}")
+    scaled = formulation == "scaled"
+    if dt_max is None:
+        dt_max = default_time_step(mesh, formulation)
     dt, spf = frame_time_step(fps, dt_max)
-    region = np.asarray(mesh.region)
-    sal = region == SALIVA
-    mu = np.where(sal, SALIVA_MU, TISSUE_MU)
-    bulk = np.where(sal, SALIVA_BULK, TISSUE_BULK)
-    rho = np.where(sal, SALIVA_DENSITY, TISSUE_DENSITY)
+    sal = np.asarray(mesh.region) == SALIVA
+    mu, bulk, rho = _material(mesh)
     bcs = BoundaryConditions.free(mesh.num_nodes)
     prescribed = np.zeros((3, mesh.num_nodes), bool)
     prescribed[:, mesh.fixed_nodes] = True
@@ -230,10 +340,27 @@ def make_scene(
     # slices instead of a gather and a scatter (measured on the paper mesh: 543 -> 461 µs per step).
     tissue = np.flatnonzero(~sal)
     order = np.concatenate([tissue, np.asarray(mesh.saliva_elements)])
+    pairs, slit, pair_of = mesh.slit_pairs()
+    if scaled:  # the slit row is stabilised by its added inertia: check the other elements
+        dt_crit, e = tissue_time_step(mesh)
+        if dt > dt_crit:
+            raise UnstableTimeStepError(
+                f"time step {dt:.3g} s exceeds the critical time step {dt_crit:.3g} s of tissue element "
+                f"{e} (outside the slit row); use dt_max <= {dt_crit:.3g} s"
+            )
     model = make_model(
         mesh.nodes, mesh.elements[order], mu=mu[order], bulk=bulk[order], density=rho[order], dt=dt,
         damping=damping, hg_kappa=HG_KAPPA, bcs=bcs, dtype=dtype,
+        check_time_step="off" if scaled else "error",
     )
+    inertia = None
+    if scaled:
+        thickness = mesh.nodes[pairs[pair_of[:, 0], 1], 1] - mesh.nodes[pairs[pair_of[:, 0], 0], 1]
+        vol = hex_geometry(mesh.nodes, mesh.elements[slit]).volume
+        stiff = (bulk[slit] + 4.0 * mu[slit] / 3.0) * vol / thickness**2
+        sal_pos = {int(el): i for i, el in enumerate(mesh.saliva_elements)}
+        sal_index = np.array([sal_pos.get(int(el), -1) for el in slit])
+        inertia = make_slit_inertia(pairs, pair_of, stiff, sal_index, dt, dtype=dtype)
     f = lambda a: jnp.asarray(a, dtype)  # noqa: E731
     if muscles is None:
         muscles = default_muscles(mesh, gain=muscle_gain, onset=onset, rise=rise, dtype=dtype)
@@ -254,11 +381,50 @@ def make_scene(
         upper_contour=jnp.asarray(mesh.upper_contour, jnp.int32),
         lower_contour=jnp.asarray(mesh.lower_contour, jnp.int32),
         corners=f(mesh.corners),
+        inertia=inertia,
         mouth_width=mesh.mouth_width,
         fps=float(fps),
         steps_per_frame=int(spf),
         hard=hard,
+        formulation=formulation,
     )
+
+
+@eqx.filter_jit
+def _power_iteration(scene: Scene, damage: Array, iterations: int) -> Array:
+    model = scene.model
+    kernel = _Kernel.of(model)
+    mass = lumped_mass(model)
+    free = ~model.bcs.prescribed
+    n_tissue = model.num_elements - scene.saliva_elements.shape[0]
+    scale = jnp.concatenate([jnp.ones(n_tissue, model.dtype), 1.0 - damage])
+    beta = None if scene.inertia is None else scene.inertia.beta(damage)
+    zero = jnp.zeros((3, model.num_nodes), model.dtype)
+
+    def stiffness(v):
+        return jax.jvp(lambda u: _internal_force_k(kernel, u, scale)[0], (zero,), (v,))[1]
+
+    def body(v, _):
+        w = jnp.where(free, solve_mass(scene.inertia, beta, mass, stiffness(v)), 0.0)
+        return w / jnp.sqrt(jnp.sum(w * w)), None
+
+    v0 = jnp.where(free, jnp.sin(jnp.arange(3 * model.num_nodes, dtype=model.dtype).reshape(3, -1) * 1.2345), 0.0)
+    v, _ = jax.lax.scan(body, v0 / jnp.sqrt(jnp.sum(v0 * v0)), None, length=iterations)
+    lam = jnp.sum(v * stiffness(v)) / jnp.sum(v * apply_mass(scene.inertia, beta, mass, v))
+    return 2.0 / jnp.sqrt(lam)
+
+
+def stable_time_step(scene: Scene, *, iterations: int = 400, damage: ArrayLike | None = None) -> float:
+    """Stable step 2/ω_max (s) of the scene's undamped central differences at rest: ω_max² the largest
+    eigenvalue of M⁻¹K, K the stiffness at rest with the saliva scaled by (1 − ``damage``) (default:
+    the scene's initial damage) and M the scene's mass matrix (lumped, plus the slit row's pair
+    blocks for ``"scaled"``), by power iteration. Mass damping only widens the stable range.
+
+    A linearised estimate: large deformations stiffen the tissue in compression, so keep Δt below it
+    (the default step is ≤ 0.7 of it on every mouth mesh, see the module doc).
+    """
+    d = scene.initial_damage if damage is None else jnp.asarray(damage, scene.dtype)
+    return float(_power_iteration(scene, d, int(iterations)))
 
 
 class SceneTrajectory(eqx.Module):
@@ -347,6 +513,7 @@ def _run(scene: Scene, n_frames: int, spf: int, hard: bool, progress: bool = Fal
     glue = scene.glue * scene.glue_scale
     ones = jnp.ones(n_tissue, model.dtype)
     dtype = model.dtype
+    inertia = scene.inertia
 
     def threshold(t):
         return break_threshold(glue, scene.moisture.stickiness_at(t, hard=hard), scene.lambda_max)
@@ -357,6 +524,8 @@ def _run(scene: Scene, n_frames: int, spf: int, hard: bool, progress: bool = Fal
         f_int, f_def = _internal_force_k(kernel, s.u, scale)
         r = scene.muscles.activation(t) * pattern
         u_next = a * (r - f_int) + b * s.u + c * s.u_prev
+        if inertia is not None:
+            u_next = correct_update(inertia, inertia.beta(s.damage), u_next, s.u, s.u_prev, a, dt)
         u_next = jnp.where(prescribed, 0.0, u_next)
         lam = layer_stretch(f_def[:, :, n_tissue:], normal)
         lam_c = threshold(t)

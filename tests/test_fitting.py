@@ -15,7 +15,7 @@ from jaxlips.mesh import mouth_mesh
 from jaxlips.scenarios import scenario_scene
 
 
-DT_MAX = 2e-5
+DT_MAX = None  # the mesh's default step (coarse: 1.9e-4 s, set by its tissue)
 
 
 @pytest.fixture(scope="module")
@@ -25,7 +25,7 @@ def mesh():
 
 def _made_up_problem(mesh, names):
     """A short smooth single-opening scene against a made-up target (the gradient does not care).
-    Δt = 2e-5 s, as the fits on the coarse mesh (critical step 2.17e-5 s)."""
+    the default time step of the coarse mesh (1.9e-4 s)."""
     scene, _ = scenario_scene("single", mesh, fps=30, hard=False, evaporation_rate=100.0, dtype=jnp.float64,
                               dt_max=DT_MAX)
     t = np.arange(8) / 30
@@ -72,7 +72,8 @@ def test_full_residual_jacobian_matches_central_differences(problem4):
             fd = (np.asarray(f(theta + e, problem4)) - np.asarray(f(theta - e, problem4))) / (2 * h)
             assert np.linalg.norm(fd) > 0, name
             errors.append(np.linalg.norm(jac[:, j] - fd) / np.linalg.norm(fd))
-        assert errors[1] <= 1e-4 and errors[1] <= errors[0] * 1.5, (name, errors)
+        # the error must not grow as the step shrinks, unless both are at round-off (below 1e-6)
+        assert errors[1] <= 1e-4 and errors[1] <= max(errors[0] * 1.5, 1e-6), (name, errors)
 
 
 def test_vmap_and_map_tangents_give_the_same_jacobian(problem, mesh):

@@ -1,7 +1,7 @@
 """Parameter recovery through the whole chain: simulate a sticky mouth with known glue strength and
 evaporation rate → hard-render its frames → the OpenCV analysis → fit from a start 2× off.
 
-Coarse mesh, 60 fps, float32, Δt = 2e-5 s (stable on the coarse mesh: critical 2.17e-5 s; the same
+Coarse mesh, 60 fps, float32, the mesh's default Δt (1.9e-4 s, the slit row mass-scaled; the same
 for the synthetic video and the fit). The synthetic video starts when the muscles do, so the onset is
 known; the muscle gain is fitted as the nuisance it is on a real video, from its default.
 """
@@ -16,7 +16,7 @@ from fitting import fit, make_problem
 from fitting.objective import fit_scene
 from fitting.synthetic import TRUE_PARAMETERS, synthetic_video
 
-DT_MAX = 2e-5
+DT_MAX = None  # the mesh's default step (coarse: 1.9e-4 s, set by its tissue)
 FPS = 60.0
 
 

@@ -262,7 +262,8 @@ def test_metric_curves_jvp_through_the_simulation(smooth_single, outline, param,
             for j in range(3)
         ])
     errors = np.asarray(errors)  # (steps, metrics: area, width, height)
-    assert np.all(errors[-1] <= 1e-4) and np.all(errors[-1] <= errors[0]), errors
+    # shrinking with the step, unless both are at round-off (below 1e-6)
+    assert np.all(errors[-1] <= 1e-4) and np.all(errors[-1] <= np.maximum(errors[0], 1e-6)), errors
 
 
 # ---------------------------------------------------------------- the paper's shapes (soft metrics)
@@ -287,7 +288,9 @@ def test_single_width_grows_gradually(outline, runs):
     between = np.flatnonzero((w > 0.1 * final) & (w < 0.9 * final))
     assert len(between) >= 3, w  # zipper: several intermediate frames
     opened = np.flatnonzero(w > 0)
-    assert np.all(np.diff(w[opened[0] : opened[0] + len(between) + 1]) > 0), w
+    # growing while the zipper runs (a plateau of a frame between two columns may dip by < 0.01 W)
+    assert np.all(np.diff(w[opened[0] : opened[0] + len(between) + 1]) > -0.01), w
+    assert w[opened[0] + len(between)] > w[opened[0]] + 0.3, w
 
 
 def test_double_two_openings_merge_with_a_jump(outline, runs):

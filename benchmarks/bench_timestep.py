@@ -1,0 +1,102 @@
+"""The time-step issue's benchmark (run by hand): the ``"scaled"`` formulation (selective mass scaling
+of the slit row, :mod:`jaxlips.slit_inertia`) against the ``"reference"`` one (solid saliva elements,
+lumped masses, Δt = 1e-5 s), side by side in one run.
+
+    .venv/bin/python benchmarks/bench_timestep.py [--resolutions coarse,paper] [--duration 0.5] [--timing-only]
+
+1. Speed: 1 s of ``single`` (hard switch, float32, 60 fps) at paper resolution, new against reference,
+   each timed on a second, compiled call; the ratio is the figure.
+2. Agreement (float64, each preset, each resolution, ``--duration`` s): with the hard switch, the zipper
+   order, the largest break-frame difference per saliva element and the opening counts; with the smooth
+   damage, the largest per-frame difference of the soft curves (width, height over W; area over W²).
+3. The stable step (power iteration, :func:`jaxlips.scene.stable_time_step`) of each scene.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import jaxlips  # noqa: F401
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+jax.config.update("jax_enable_x64", True)
+
+from jaxlips.mesh import mouth_mesh  # noqa: E402
+from jaxlips.scenarios import broken_time, scenario_scene, soft_curves, with_rest  # noqa: E402
+from jaxlips.scene import count_openings, open_segments, simulate, stable_time_step  # noqa: E402
+
+
+def _run(name, mesh, formulation, hard, duration, dtype=jnp.float64):
+    scene, _ = scenario_scene(name, mesh, dtype=dtype, formulation=formulation, hard=hard)
+    traj = simulate(scene, duration)
+    return scene, traj
+
+
+def timing(resolution: str, duration: float = 1.0) -> None:
+    mesh = mouth_mesh(resolution)
+    walls = {}
+    for form in ("scaled", "reference"):
+        scene, _ = scenario_scene("single", mesh, dtype=jnp.float32, formulation=form)
+        n = round(duration * scene.fps)
+        jax.block_until_ready(simulate(scene, n_frames=n, check_finite=False).gap)  # compile + warm
+        t0 = time.perf_counter()
+        jax.block_until_ready(simulate(scene, n_frames=n, check_finite=False).gap)
+        walls[form] = time.perf_counter() - t0
+        print(f"  {resolution} single {duration} s, {form}: dt {scene.dt:.4g} s, {n * scene.steps_per_frame} steps, "
+              f"{walls[form]:.2f} s wall", flush=True)
+    print(f"  -> reference / scaled = {walls['reference'] / walls['scaled']:.1f}x", flush=True)
+
+
+def agreement(resolution: str, duration: float) -> None:
+    mesh = mouth_mesh(resolution)
+    for name in ("nonsticky", "single", "double"):
+        hard = {}
+        for form in ("reference", "scaled"):
+            scene, traj = _run(name, mesh, form, True, duration)
+            frame, _ = broken_time(np.asarray(traj.damage), np.asarray(traj.time))
+            counts = count_openings(open_segments(scene, np.asarray(traj.gap), np.asarray(traj.damage)))
+            hard[form] = (frame, counts, scene)
+        (fr, cr, sr), (fs, cs, ss) = hard["reference"], hard["scaled"]
+        order_same = np.array_equal(np.argsort(fr, kind="stable"), np.argsort(fs, kind="stable"))
+        two_r = np.flatnonzero(cr == 2)
+        two_s = np.flatnonzero(cs == 2)
+        smooth = {}
+        for form in ("reference", "scaled"):
+            scene, traj = _run(name, mesh, form, False, duration)
+            pos, dam, t = with_rest(mesh, np.asarray(traj.u), np.asarray(traj.damage), scene.initial_damage, np.asarray(traj.time))
+            smooth[form] = soft_curves(mesh, pos, dam, t)
+        a, b = smooth["reference"], smooth["scaled"]
+        print(
+            f"  {resolution} {name}: dt {sr.dt:.3g} vs {ss.dt:.4g} s | hard: zipper order same {order_same}, "
+            f"max break-frame diff {int(np.abs(fr - fs).max())}, frames with two openings ref {two_r.tolist()} "
+            f"new {two_s.tolist()} | smooth: max |dW| {np.abs(a.width - b.width).max():.4f}, "
+            f"|dH| {np.abs(a.height - b.height).max():.4f}, |dA| {np.abs(a.area - b.area).max():.5f}",
+            flush=True,
+        )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--resolutions", default="coarse,paper")
+    ap.add_argument("--duration", type=float, default=0.5)
+    ap.add_argument("--timing-only", action="store_true")
+    args = ap.parse_args()
+    print("speed (float32):", flush=True)
+    timing("paper")
+    if args.timing_only:
+        return
+    print("stable steps (power iteration, intact layer, float64):", flush=True)
+    for res in args.resolutions.split(","):
+        for form in ("reference", "scaled"):
+            scene, _ = scenario_scene("single", mouth_mesh(res), dtype=jnp.float64, formulation=form)
+            print(f"  {res} {form}: dt {scene.dt:.4g} s, stable {stable_time_step(scene):.3g} s", flush=True)
+    print(f"agreement over {args.duration} s (float64):", flush=True)
+    for res in args.resolutions.split(","):
+        agreement(res, args.duration)
+
+
+if __name__ == "__main__":
+    main()
