@@ -73,6 +73,12 @@ bright teeth), the least red pixel of the band (teeth) is the seed instead, and 
 any run of lip-red pixels not brighter than the lips. The TaL close-up: frame 156 spans 0.97 W, frames 16 and 96 open, the rest
 frames (0-9, 126-128, 272-297) closed. The simulator's renders (tests/test_render_scenarios.py):
 heights within 0.003 W, widths within 0.006 W of the soft metrics on resolved frames.
+
+Speed: the column walk is whole-array NumPy on uint8 boxes (integer bounds, both colour walks
+stacked), and :func:`lip_mask` takes a stack of boxes (the pipeline passes ``LIP_BATCH``): the
+per-call overhead of ~60 small array operations is shared by the stack. GRID end to end with a
+given box, one core: 2,700-2,870 frames/s against 3,700-3,900 for the threshold (1,940 before);
+an 800 px mouth, analysis alone: 1,240-1,270 frames/s (960 before). The masks are the same.
 """
 
 from __future__ import annotations
@@ -159,9 +165,23 @@ def _as_float(grey: np.ndarray) -> np.ndarray:
 
 def _levels(med: np.ndarray, line: np.ndarray, sign: int, near: int, far: int) -> np.ndarray:
     h, w = med.shape
-    cols = np.arange(w)
-    rows = [np.clip(line + sign * d, 0, h - 1) for d in range(near, far + 1)]
-    return np.median(np.stack([med[r, cols] for r in rows]), axis=0)
+    rows = np.clip(line[None, :] + sign * np.arange(near, far + 1)[:, None], 0, h - 1)
+    return np.median(med[rows, np.arange(w)], axis=0)
+
+
+def _median_image(images: Sequence[np.ndarray]) -> np.ndarray:
+    """The per-pixel median (float32) of (h, w) images (as ``np.median`` over the stack)."""
+    first = _as_float(images[0])
+    n = len(images)
+    if n == 1:
+        return first.copy()
+    s = np.stack([np.asarray(x) for x in images]).reshape(n, -1).T.copy()  # (pixels, n)
+    s.sort(axis=1)
+    if n % 2:
+        out = s[:, n // 2].astype(np.float32)
+    else:
+        out = 0.5 * (s[:, n // 2 - 1].astype(np.float32) + s[:, n // 2].astype(np.float32))
+    return out.reshape(first.shape).astype(np.float32, copy=False)
 
 
 def pseudo_hue(bgr: np.ndarray) -> np.ndarray:
@@ -169,8 +189,11 @@ def pseudo_hue(bgr: np.ndarray) -> np.ndarray:
     teeth and the grey inner mouth less red than both."""
     b = np.asarray(bgr)
     r = b[..., 2].astype(np.float32)
-    g = b[..., 1].astype(np.float32)
-    return np.clip(255.0 * r / (r + g + 1.0), 0, 255).astype(np.uint8)
+    d = b[..., 1] + r
+    d += 1.0
+    r *= 255.0
+    r /= d  # in [0, 255): no clipping needed
+    return r.astype(np.uint8)
 
 
 def calibrate_lips(rest: Sequence[np.ndarray], width: float | None = None,
@@ -180,7 +203,7 @@ def calibrate_lips(rest: Sequence[np.ndarray], width: float | None = None,
     ``width``: the mouth width in the same pixels (default the image width)."""
     if len(rest) == 0:
         raise AnalysisError("the lip calibration needs at least one rest frame")
-    med = np.median(np.stack([_as_float(g) for g in rest]), axis=0)
+    med = _median_image(rest)
     h, w = med.shape
     width = float(w if width is None else width)
     y0 = LINE_ROW * width
@@ -203,19 +226,17 @@ def calibrate_lips(rest: Sequence[np.ndarray], width: float | None = None,
     hu = hl = None
     skin = 0.0
     if hues is not None and len(hues):
-        hm = np.median(np.stack([_as_float(x) for x in hues]), axis=0)
+        hm = _median_image(hues)
         hu = _levels(hm, line, -1, near, far).astype(np.float32)
         hl = _levels(hm, line, +1, near, far).astype(np.float32)
         c0, c1 = w // 4, max(w // 4 + 1, 3 * w // 4)
         top = hm[: max(1, int(round(0.05 * width))), c0:c1]
         skin = float(np.median(top))
     model = LipModel(line.astype(np.int64), upper, lower, 0.0, width, hu, hl, skin)
-    gaps = []
-    for i, g in enumerate(rest):
-        top, bottom, con = lip_columns(g, model, None if hu is None else hues[i])
-        # only a crease darker than the lips has a thickness to take off
-        gaps.append(np.where(con >= REST_CONTRAST, bottom - top, 0))
-    gaps = np.stack(gaps)
+    top, bottom, con = lip_columns(np.stack([np.asarray(g) for g in rest]), model,
+                                   None if hu is None else np.stack([np.asarray(x) for x in hues]))
+    # only a crease darker than the lips has a thickness to take off
+    gaps = np.where(con >= REST_CONTRAST, bottom - top, 0)
     mid = float(np.median(gaps[:, w // 4 : max(w // 4 + 1, 3 * w // 4)]))
     # per column: the crease is thicker towards the corners; a column's rest gap is the larger of
     # its own (REST_Q percentile over the rest frames) and the middle half's median
@@ -237,20 +258,38 @@ def _prepared(model: LipModel, h: int, w: int) -> dict:
     rows = np.arange(h)[:, None]
     line = model.line[None, :]
     band = (rows >= line - SEARCH_UP * W) & (rows <= line + SEARCH_DOWN * W)
+    in_band = np.flatnonzero(band.any(axis=1))
+    r0, r1 = (int(in_band[0]), int(in_band[-1]) + 1) if in_band.size else (0, h)
+    k = max(2, int(round(RUN * W)))
     c = {
         "rows": rows,
+        "rows16": rows.astype(np.int16),
         "cols": np.arange(w),
-        "off": np.where(band, np.float32(0), np.float32(1e9)).astype(np.float32),
-        "up_hi": (model.upper + TEETH).astype(np.float32),
-        "lo_hi": (model.lower + TEETH_LOW).astype(np.float32),
+        # uint8 images: out of the band a pixel is 255 + 1 (int16), so it is never the seed;
+        # the seed is searched for in the rows r0:r1 that hold the band
+        "r0": r0,
+        "off16": np.where(band, 0, 256).astype(np.int16)[r0:r1],
+        # integer bounds for uint8 images: g <= x  <=>  g <= floor(x)
+        "up_hi8": np.clip(np.floor(model.upper + TEETH), 0, 255).astype(np.uint8),
+        "lo_open": bool(np.all(model.lower + TEETH_LOW >= 255)),
+        "lo_hi8": np.clip(np.floor(model.lower + TEETH_LOW), 0, 255).astype(np.uint8),
+        "up_keep": ((1.0 - ALPHA) * model.upper).astype(np.float32),
+        "lo_keep": ((1.0 - ALPHA) * model.lower).astype(np.float32),
+        "levels": np.arange(256, dtype=np.float32),
         "min_lip": np.minimum(model.upper, model.lower).astype(np.float32),
-        "k": max(2, int(round(RUN * W))),
+        "k": k,
         "low_rows": max(2.0, HUE_ROWS * W),
     }
     if model.hue_upper is not None:
         span = np.maximum(1.0, np.minimum(model.hue_upper, model.hue_lower) - model.hue_skin)
         c["hue_lip"] = (model.hue_skin + (1.0 - HUE_FRAC) * span).astype(np.float32)
         c["hue_low"] = (model.hue_skin + HUE_SEED * span).astype(np.float32)
+        c["hue_lip8"] = np.clip(np.ceil(c["hue_lip"]), 0, 255).astype(np.uint8)
+        c["hue_low8"] = np.clip(np.floor(c["hue_low"]), 0, 255).astype(np.uint8)
+    # uint8 images: the lip bounds per column and seed grey, g >= x  <=>  g >= ceil(x)
+    # (x <= 255: a mix of the lip level and the seed's grey)
+    c["t_up8"] = np.clip(np.ceil(c["up_keep"][:, None] + ALPHA * c["levels"]), 0, 255).astype(np.uint8)
+    c["t_lo8"] = np.clip(np.ceil(c["lo_keep"][:, None] + ALPHA * c["levels"]), 0, 255).astype(np.uint8)
     rg = model.rest_gaps if model.rest_gaps is not None else np.full(w, model.rest_gap, np.float32)
     need = np.full(w, max(1.0, MIN_GAP * W), np.float32)
     if model.rest_spread is not None:
@@ -265,125 +304,225 @@ def _prepared(model: LipModel, h: int, w: int) -> dict:
         if e:
             allowed[:e] = False
             allowed[w - e :] = False
-    c.update(rg=np.asarray(rg, np.float32), need=need.astype(np.float32), allowed=allowed)
+    rg = np.asarray(rg, np.float32)
+    half = 0.5 * REST_TAKE * rg
+    c.update(rg=rg, need=need.astype(np.float32), allowed=allowed, half=half,
+             hole=max(1, int(round(HOLE * W))), med_k=5 if W >= 200 else 3,
+             min_run=MIN_RUN * W)
     model._cache[(h, w)] = c
     return c
+
+
+def _run_up(lip: np.ndarray, k: int) -> np.ndarray:
+    """Rows ending a run of ``k`` lip pixels going up (rows above the image count as lip);
+    ``lip`` is (..., h, w)."""
+    run = lip.copy()
+    for j in range(1, k):
+        run[..., j:, :] &= lip[..., :-j, :]
+    return run
+
+
+def _run_down(lip: np.ndarray, k: int) -> np.ndarray:
+    """Rows starting a run of ``k`` lip pixels going down (rows below the image count as lip)."""
+    run = lip.copy()
+    for j in range(1, k):
+        run[..., :-j, :] &= lip[..., j:, :]
+    return run
+
+
+def _edges(run_up: np.ndarray, run_lo: np.ndarray, seed: np.ndarray, c: dict):
+    """Per column of (..., h, w) run masks: the row after the last ``run_up`` row above ``seed``
+    (..., 1, w), the first ``run_lo`` row below it, and whether both exist; all (..., w)."""
+    rows = c["rows16"]
+    h = run_up.shape[-2]
+    s = seed.astype(np.int16)
+    up = run_up & (rows < s)
+    lo = run_lo & (rows > s)
+    r_up = np.argmax(up[..., ::-1, :], axis=-2)
+    r_lo = np.argmax(lo, axis=-2)
+    found = up.any(axis=-2) & lo.any(axis=-2)
+    return h - r_up, r_lo, found
+
+
+def _as_u8(images: np.ndarray) -> np.ndarray:
+    a = np.asarray(images)
+    if a.dtype == np.uint8:
+        return a
+    return np.clip(np.rint(a), 0, 255).astype(np.uint8)
+
+
+def _columns(g: np.ndarray, model: LipModel, hh: np.ndarray | None):
+    """:func:`lip_columns` of a stack of (n, h, w) uint8 boxes: (n, w) arrays."""
+    n, h, w = g.shape
+    c = _prepared(model, h, w)
+    colour = hh is not None
+    cols, r0, off16, k = c["cols"], c["r0"], c["off16"], c["k"]
+    fr = np.arange(n)[:, None]
+    dark = r0 + np.argmin(g[:, r0 : r0 + off16.shape[0]] + off16, axis=1)  # (n, w)
+    m = g[fr, dark, cols]
+    # the lip bounds per column and seed grey (integer: g >= x  <=>  g >= ceil(x))
+    t_up = c["t_up8"][cols, m][:, None, :]
+    t_lo = c["t_lo8"][cols, m][:, None, :]
+    not_bright = g <= c["up_hi8"]
+    lip_up = (g >= t_up) & not_bright
+    lip_lo = g >= t_lo
+    if not c["lo_open"]:
+        lip_lo &= g <= c["lo_hi8"]
+    contrast = c["min_lip"] - m  # float32
+    if not colour:
+        top, bottom, found = _edges(_run_up(lip_up, k), _run_down(lip_lo, k), dark[:, None, :], c)
+        seed = dark
+    else:
+        is_lip_hue = hh >= c["hue_lip8"]  # normalised hue (hue - skin) / (lip - skin) >= 1 - HUE_FRAC
+        lip_up &= is_lip_hue
+        lip_lo &= is_lip_hue
+        # where the darkest pixel has no lip on both sides (a shadow under the lower lip), the
+        # least red pixel of the band (teeth, a grey inner mouth) is the seed
+        # and a lip is any run of lip-red pixels not brighter than the lips (lit from above,
+        # lips can be darker than their rest level around bright teeth); both walks at once
+        seed2 = r0 + np.argmin(hh[:, r0 : r0 + off16.shape[0]] + off16, axis=1)
+        seeds = np.empty((2, n, 1, w), np.int64)
+        seeds[0, :, 0], seeds[1, :, 0] = dark, seed2
+        both_up = np.empty((2, n, h, w), bool)
+        both_up[0] = lip_up
+        np.logical_and(is_lip_hue, not_bright, out=both_up[1])
+        both_lo = np.empty((2, n, h, w), bool)
+        both_lo[0], both_lo[1] = lip_lo, is_lip_hue
+        tops, bottoms, founds = _edges(_run_up(both_up, k), _run_down(both_lo, k), seeds, c)
+        found = founds[0]
+        second = founds[1] & ~found
+        top = np.where(second, tops[1], tops[0])
+        bottom = np.where(second, bottoms[1], bottoms[0])
+        seed = np.where(second, seed2, dark)
+        found = found | second
+    top = np.where(found, top, seed)
+    bottom = np.where(found, bottom, seed)
+    if colour:
+        # teeth or a grey inner mouth between the lips (hue well below the lips') make the column
+        # open even where nothing in it is darker than the lips
+        cum = np.zeros((n, h + 1, w), np.int32)
+        np.cumsum(hh <= c["hue_low8"], axis=1, out=cum[:, 1:])
+        n_low = cum[fr, bottom, cols] - cum[fr, top, cols]  # a thin white strand is not teeth
+        contrast = np.maximum(contrast, np.where(n_low >= c["low_rows"], MIN_CONTRAST, 0.0))
+    contrast = np.where(found, contrast, 0.0)
+    return top.astype(np.int64), bottom.astype(np.int64), contrast
+
+
+def _stack(grey: np.ndarray, model: LipModel, hue: np.ndarray | None):
+    g = np.asarray(grey)
+    if g.ndim not in (2, 3) or min(g.shape[-2:]) < 2:
+        raise AnalysisError(f"a lip image must be (h, w) grey (or a stack (n, h, w)), not shape {g.shape}")
+    if g.shape[-1] != model.line.shape[0]:
+        raise AnalysisError(f"lip model is for {model.line.shape[0]} columns, the image has {g.shape[-1]}")
+    one = g.ndim == 2
+    g = _as_u8(g[None] if one else g)
+    hh = None
+    if hue is not None and model.hue_upper is not None:
+        hh = _as_u8(np.asarray(hue))
+        hh = hh[None] if hh.ndim == 2 else hh
+        if hh.shape != g.shape:
+            raise AnalysisError(f"hue images {hh.shape} do not match the grey ones {g.shape}")
+    return g, hh, one
 
 
 def lip_columns(grey: np.ndarray, model: LipModel, hue: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per column of a (h, w) blurred grey box: the inner edges ``top``, ``bottom`` (rows; the
     opening is rows ``top .. bottom - 1``) and the contrast ``min(upper, lower) - seed grey``;
     all (w,). A column in which no lip is found above or below the seed within the box has
-    ``top = bottom = seed`` and contrast 0 (closed). Before the rest gap is subtracted (see :func:`lip_mask`)."""
-    g = _as_float(grey)
-    h, w = g.shape
-    if w != model.line.shape[0]:
-        raise AnalysisError(f"lip model is for {model.line.shape[0]} columns, the image has {w}")
-    W = model.width
-    c = _prepared(model, h, w)
-    rows, cols = c["rows"], c["cols"]
-    dark = np.argmin(g + c["off"], axis=0)
-    m = g[dark, cols]
-    t_up = model.upper - ALPHA * (model.upper - m)
-    t_lo = model.lower - ALPHA * (model.lower - m)
-    lip_up = (g >= t_up) & (g <= c["up_hi"])
-    lip_lo = (g >= t_lo) & (g <= c["lo_hi"])
-    contrast = c["min_lip"] - m
-    seed = dark
-    colour = hue is not None and model.hue_upper is not None
-    if colour:
-        hh = _as_float(hue)
-        is_lip_hue = hh >= c["hue_lip"]  # normalised hue (hue - skin) / (lip - skin) >= 1 - HUE_FRAC
-        lip_up &= is_lip_hue
-        lip_lo &= is_lip_hue
-    k = c["k"]
-    ker = np.ones((k, 1), np.uint8)
-    # a run of k lip pixels ending at row y (going up) / starting at row y (going down)
-    run_up = cv2.erode(lip_up.view(np.uint8), ker, anchor=(0, k - 1), borderType=cv2.BORDER_CONSTANT, borderValue=1)
-    run_lo = cv2.erode(lip_lo.view(np.uint8), ker, anchor=(0, 0), borderType=cv2.BORDER_CONSTANT, borderValue=1)
-    run_up = run_up > 0
-    run_lo = run_lo > 0
-    up = run_up & (rows < seed[None, :])
-    lo = run_lo & (rows > seed[None, :])
-    found = up.any(axis=0) & lo.any(axis=0)
-    if colour and not found.all():
-        # where the darkest pixel has no lip on both sides (a shadow under the lower lip), the
-        # least red pixel of the band (teeth, a grey inner mouth) is the seed
-        # and a lip is any run of lip-red pixels not brighter than the lips (lit from above,
-        # lips can be darker than their rest level around bright teeth)
-        seed2 = np.argmin(hh + c["off"], axis=0)
-        hue_up = (is_lip_hue & (g <= c["up_hi"])).view(np.uint8)
-        r2_up = cv2.erode(hue_up, ker, anchor=(0, k - 1), borderType=cv2.BORDER_CONSTANT, borderValue=1) > 0
-        r2_lo = cv2.erode(is_lip_hue.view(np.uint8), ker, anchor=(0, 0), borderType=cv2.BORDER_CONSTANT,
-                          borderValue=1) > 0
-        up2 = r2_up & (rows < seed2[None, :])
-        lo2 = r2_lo & (rows > seed2[None, :])
-        found2 = up2.any(axis=0) & lo2.any(axis=0) & ~found
-        if found2.any():
-            seed = np.where(found2, seed2, seed)
-            up = np.where(found2[None, :], up2, up)
-            lo = np.where(found2[None, :], lo2, lo)
-            found = found | found2
-    top = np.where(found, h - np.argmax(up[::-1], axis=0), seed)
-    bottom = np.where(found, np.argmax(lo, axis=0), seed)
-    if colour:
-        # teeth or a grey inner mouth between the lips (hue well below the lips') make the column
-        # open even where nothing in it is darker than the lips
-        inside = (rows >= top[None, :]) & (rows < bottom[None, :])
-        n_low = (inside & (hh <= c["hue_low"])).sum(axis=0)  # a thin white strand is not teeth
-        contrast = np.maximum(contrast, np.where(n_low >= c["low_rows"], MIN_CONTRAST, 0.0))
-    contrast = np.where(found, contrast, 0.0)
-    return top.astype(np.int64), bottom.astype(np.int64), contrast
+    ``top = bottom = seed`` and contrast 0 (closed). Before the rest gap is subtracted (see :func:`lip_mask`).
+    A stack of boxes (n, h, w) gives (n, w) arrays (the same numbers, faster per box). Images are
+    grey levels 0-255 (others are rounded to them)."""
+    g, hh, one = _stack(grey, model, hue)
+    top, bottom, contrast = _columns(g, model, hh)
+    return (top[0], bottom[0], contrast[0]) if one else (top, bottom, contrast)
+
+
+def _runs(flags: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Starts and ends (exclusive) of the runs of True in a 1-d bool array."""
+    f = np.zeros(flags.shape[0] + 2, bool)
+    f[1:-1] = flags
+    edges = np.flatnonzero(f[1:] != f[:-1])
+    return edges[::2], edges[1::2]
+
+
+def _clear_runs(flags: np.ndarray, a: np.ndarray, b: np.ndarray) -> None:
+    """Set ``flags[a[i]:b[i]]`` False for every i (disjoint runs), in place."""
+    if a.size:
+        d = np.zeros(flags.shape[0] + 1, np.int8)
+        d[a] = 1
+        d[b] -= 1
+        flags &= np.cumsum(d[:-1]) == 0
+
+
+def _median_rows(x: np.ndarray, k: int) -> np.ndarray:
+    """Median over ``k`` neighbouring columns of each row of (n, w), edges replicated (as
+    ``cv2.medianBlur`` of a one-row image)."""
+    r = k // 2
+    p = np.concatenate([np.repeat(x[:, :1], r, axis=1), x, np.repeat(x[:, -1:], r, axis=1)], axis=1)
+    w = x.shape[1]
+    return np.sort(np.stack([p[:, i : i + w] for i in range(k)]), axis=0)[r]
 
 
 def lip_mask(grey: np.ndarray, model: LipModel, hue: np.ndarray | None = None) -> np.ndarray:
-    """The opening between the lips: (h, w) uint8, 255 inside (module rule)."""
-    top, bottom, contrast = lip_columns(grey, model, hue)
-    h, w = np.shape(grey)
-    W = model.width
+    """The opening between the lips: (h, w) uint8, 255 inside (module rule); a stack (n, h, w) of
+    boxes gives (n, h, w) masks (the same, faster per box)."""
+    g, hh, one = _stack(grey, model, hue)
+    top, bottom, contrast = _columns(g, model, hh)
+    n, h, w = g.shape
     c = _prepared(model, h, w)
-    rg = c["rg"]
-    gap = bottom - top - rg
-    strong = (contrast >= MIN_CONTRAST) & (gap >= c["need"]) & c["allowed"]
+    out = np.zeros((n, h, w), np.uint8)
+    gap = bottom - top - c["rg"]
+    contrasted = contrast >= MIN_CONTRAST
+    strong = contrasted & (gap >= c["need"]) & c["allowed"]
     if not strong.any():
-        return np.zeros((h, w), np.uint8)
-    # hysteresis: an opening runs on sideways while the lips are still parted beyond the rest gap
-    # (its tapering ends, towards the corners), from the columns that are clearly open
-    weak = (contrast >= MIN_CONTRAST) & (gap >= WEAK_GAP)
+        return out[0] if one else out
+    # the frames' columns in one row, each frame after a separator column (never open)
+    w1 = w + 1
+    flat = np.zeros((n, w1), bool)
+    flat[:, 1:] = strong
+    sf = np.append(flat.ravel(), False)
     if MIN_RUN > 0:
         # clearly open stretches narrower than MIN_RUN W, or much taller than wide, are noise
         # (stubble, a speck of shadow)
-        d = np.diff(np.concatenate([[0], strong.astype(np.int8), [0]]))
-        for a, b_ in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)):
-            if b_ - a < MIN_RUN * W or b_ - a < TALL * gap[a:b_].max():
-                strong[a:b_] = False
-        if not strong.any():
-            return np.zeros((h, w), np.uint8)
-    is_open = strong.copy()
-    if weak.any():
-        d = np.diff(np.concatenate([[0], weak.astype(np.int8), [0]]))
-        for a, b_ in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)):
-            if strong[a:b_].any():
-                is_open[a:b_] = True
+        gf = np.full((n, w1), -np.inf)
+        gf[:, 1:] = np.where(strong, gap, -np.inf)
+        a, b = _runs(sf)
+        tallest = np.maximum.reduceat(np.append(gf.ravel(), -np.inf), a)  # over each stretch (to the next)
+        bad = ((b - a) < c["min_run"]) | ((b - a) < TALL * tallest)
+        _clear_runs(sf, a[bad], b[bad])
+        if not sf.any():
+            return out[0] if one else out
+    # hysteresis: an opening runs on sideways while the lips are still parted beyond the rest gap
+    # (its tapering ends, towards the corners), from the columns that are clearly open; weak
+    # stretches with no clearly open column in them are not open (clearly open columns are weak too)
+    flat[:, 1:] = contrasted & (gap >= WEAK_GAP)
+    is_open = np.append(flat.ravel(), False) | sf
+    a, b = _runs(is_open)
+    has = np.logical_or.reduceat(sf, a)
+    _clear_runs(is_open, a[~has], b[~has])
+    # a closed column or two inside an opening is the walk stopping at a render edge or
+    # codec noise, not lips touching: filled (closed stretches that reach a side of the box hold
+    # a separator column)
+    a, b = _runs(~is_open)
+    fill = (a % w1 != 0) & (a // w1 == (b - 1) // w1) & (b - a <= c["hole"])
+    if fill.any():
+        d = np.zeros(is_open.shape[0] + 1, np.int8)
+        d[a[fill]] = 1
+        d[b[fill]] -= 1
+        is_open |= np.cumsum(d[:-1]) > 0
+    is_open = is_open[:-1].reshape(n, w1)[:, 1:]
     # the opening's rows: REST_TAKE of the rest gap is taken off, half from each edge (the whole
     # of it decides open or closed; taking all of it off the height biases heights by -0.02 W on
-    # the tal80dlc labels, half of it by 0.00)
-    half = 0.5 * REST_TAKE * rg
-    t = np.ceil(top + half).astype(np.int64)
-    b = np.floor(bottom - half).astype(np.int64)
+    # the tal80dlc labels, half of it by 0.00); the edges median-filtered across columns
+    half = c["half"]
+    t = np.ceil(top + half)
+    b = np.floor(bottom - half)
     b = np.maximum(b, t + 1)  # an open column is at least a pixel high
-    if is_open.any():
-        # a closed column or two inside an opening is the walk stopping at a render edge or
-        # codec noise, not lips touching: filled; the edges are median-filtered across columns
-        hole = max(1, int(round(HOLE * W)))
-        d = np.diff(np.concatenate([[1], is_open.astype(np.int8), [1]]))
-        for a, b_ in zip(np.flatnonzero(d == -1), np.flatnonzero(d == 1)):
-            if 0 < a and b_ < w and b_ - a <= hole:
-                is_open[a:b_] = True
-        k = 5 if W >= 200 else 3
-        if w >= k:
-            t = np.rint(cv2.medianBlur(t.astype(np.float32).reshape(1, -1), k)).ravel().astype(np.int64)
-            b = np.rint(cv2.medianBlur(b.astype(np.float32).reshape(1, -1), k)).ravel().astype(np.int64)
+    k = c["med_k"]
+    if w >= k:
+        t = np.rint(_median_rows(t.astype(np.float32), k))
+        b = np.rint(_median_rows(b.astype(np.float32), k))
     rows = c["rows"]
-    inside = (rows >= t[None, :]) & (rows < b[None, :]) & is_open[None, :]
-    return inside.view(np.uint8) * np.uint8(255)
+    inside = (rows >= t[:, None, :]) & (rows < b[:, None, :]) & is_open[:, None, :]
+    np.multiply(inside, np.uint8(255), out=out)
+    return out[0] if one else out

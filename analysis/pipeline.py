@@ -6,7 +6,9 @@ teeth, median blur), threshold, top-level contours, metrics, tracking.
 Memory is bounded: besides the per-frame numbers that make up the result, only the calibration
 window of the automatic threshold and of the mouth check (at most ``CALIBRATION_FRAMES`` small
 work-scale grey images, plus the frames before an auto box's first rest frame) and, for
-``box="auto"`` on a one-shot iterator, its first ``SCAN_FRAMES`` frames are held.
+``box="auto"`` on a one-shot iterator, its first ``SCAN_FRAMES`` frames are held. Method ``lips``
+measures ``LIP_BATCH`` frames at a time (one stack of work-scale boxes: the same masks, several
+times faster per frame on small mouths than one at a time), so that many more are held.
 """
 
 from __future__ import annotations
@@ -51,6 +53,10 @@ COLOUR_MIN = 4.0
 
 REST_MIN = 3
 """The lip calibration uses at least this many rest frames (or the whole window if shorter)."""
+
+LIP_BATCH = 32
+"""Method ``lips`` measures this many frames at a time (GRID, 45 px mouths: 53 against 147 us per
+frame one at a time)."""
 
 _NO_IMAGE = np.zeros((0, 0, 3), dtype=np.uint8)
 
@@ -193,12 +199,11 @@ def extract(
 
     lips: LipModel | None = None
 
-    def analyse(f: Frame, prep: tuple, thr: int, visible: bool, crop: np.ndarray | None) -> None:
+    def analyse(f: Frame, prep: tuple, thr: int, visible: bool, crop: np.ndarray | None,
+                mask: np.ndarray | None = None) -> None:
         nonlocal state
         if visible:
-            if lips is not None:
-                mask = lip_mask(prep[0], lips, prep[2] if colour else None)
-            else:
+            if mask is None:
                 mask = dark_mask(prep[0], thr, prep[1])
             contours = find_openings(mask, seg)
             ops = measure_openings(contours, seg.norm_width)
@@ -220,6 +225,26 @@ def extract(
             progress.update(len(rec_frame))
         if on_frame is not None:
             on_frame(FrameResult(f.index, f.t, crop, seg, thr, contours, ops, ids))
+
+    pending: list[tuple[Frame, tuple, bool, np.ndarray | None]] = []
+
+    def flush() -> None:
+        """Analyse the pending frames (method lips: their masks as one stack)."""
+        masks: dict[int, np.ndarray] = {}
+        if lips is not None:
+            vis = [i for i, p in enumerate(pending) if p[2]]
+            if vis:
+                grey = np.stack([pending[i][1][0] for i in vis])
+                hue = np.stack([pending[i][1][2] for i in vis]) if colour else None
+                masks = dict(zip(vis, lip_mask(grey, lips, hue)))
+        for i, (f, prep, visible, crop) in enumerate(pending):
+            analyse(f, prep, thr, visible, crop, masks.get(i))
+        pending.clear()
+
+    def queue(f: Frame, prep: tuple, visible: bool, crop: np.ndarray | None) -> None:
+        pending.append((f, prep, visible, crop))
+        if lips is None or len(pending) >= LIP_BATCH:
+            flush()
 
     def work_crop(c: np.ndarray) -> np.ndarray:
         return shrink(c, seg) if seg.factor > 1 else c.copy()
@@ -271,11 +296,12 @@ def extract(
         lips = calibrate_lips([seen[i][1][0] for i in order], seg.norm_width,
                               [seen[i][1][2] for i in order] if colour else None)
     for f, prep, ycc, crop in buffered:
-        analyse(f, prep, thr, gate(ycc), crop)
+        queue(f, prep, gate(ycc), crop)
     buffered.clear()
     for f in frames:
         prep, ycc, crop = prepared(f)
-        analyse(f, prep, thr, gate(ycc), crop)
+        queue(Frame(f.index, f.t, _NO_IMAGE), prep, gate(ycc), crop)  # not the decoded frame
+    flush()
     if progress is not None:
         progress.close()
 
