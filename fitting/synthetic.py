@@ -53,6 +53,7 @@ def synthetic_video(
     dtype=jnp.float32,
     dt_max: float | None = None,
     rise: float = OPENING_RISE,
+    method: str = "threshold",
 ) -> SyntheticVideo:
     """Simulate ``scenario`` with ``truth`` (glue_strength, evaporation_rate, optionally onset and
     muscle_gain), render it (mouth ``mouth_px`` wide) and extract its curves with :mod:`analysis`
@@ -82,7 +83,11 @@ def synthetic_video(
         path = Path(video)
         write_video(path, frames, fps)
     times = np.arange(len(frames)) / fps
-    curves = extract(list(zip(times, frames)), box=box, fps=fps, check_mouth=False)
+    # Our renders show a dark cavity and no teeth, which the paper's threshold measures as the soft
+    # metrics do (within ~1 px; the measurement model's insets were calibrated on it). The inner-lip
+    # method (analysis' default, for real mouths) measured the paper mesh's renders 0.05 W high and
+    # 0.16 W narrow at this session's state, so the synthetic targets keep the threshold.
+    curves = extract(list(zip(times, frames)), box=box, fps=fps, check_mouth=False, method=method)
     return SyntheticVideo(
         target=Target.from_curves(curves, source=f"synthetic {scenario} mouth"),
         curves=curves,
