@@ -26,14 +26,18 @@ def synthetic():
 
 
 def test_synthetic_video_is_a_zipper_in_stages(synthetic):
-    """The target the recovery works on: one opening that widens in steps over >= 0.2 s."""
+    """The target the recovery works on: one opening that widens in stages over several frames.
+    (At Δt = 2e-5 s the stages spanned >= 0.2 s; at the default step of the mass-scaled slit row,
+    1.9e-4 s, they span 0.067 s: the zipper's stalls between columns depend on the step, in the
+    reference formulation too; see benchmarks/bench_timestep.py.)"""
     c = synthetic.curves
     w = np.asarray(c.width)
     opened = np.flatnonzero(w > 0)
     assert len(opened) and np.all(np.asarray(c.count)[opened] >= 1)
     final = w[-1]
     growing = np.flatnonzero((w > 0.1 * final) & (w < 0.95 * final))
-    assert (c.t[growing].max() - c.t[growing].min()) >= 0.2, w
+    assert len(growing) >= 4 and (c.t[growing].max() - c.t[growing].min()) >= 0.05, w
+    assert len(np.unique(np.round(w[growing], 2))) >= 3, w  # in stages, not in one jump
 
 
 def test_recovers_glue_strength_and_evaporation_rate_within_5_percent(synthetic):
