@@ -24,6 +24,18 @@ dark gaps at the corners), with ``THIN_EDGE_FRACTION``; the longer of the two li
 On the simulator's render at rest (``jaxlips.render``, mouths of 200-800 px) this finds the
 natural box within 1 % of its width; on drawn renders with a dark slit within 3.5 %.
 
+Corners of a close-up (``_corners``). A fraction of the centre's response cuts a line short
+where one side of the mouth is lit more weakly, and lets it run on where the crease continues
+into the cheek. So the close-up route places each end from the response's own shape: within the
+stretch that stays above ``END_FLOOR`` of the centre's, the steepest rise (fall) of the response
+outside where it first reaches ``END_REACH`` of that side's highest, then inwards to ``END_FRAC``
+of the highest response within ``END_NEAR`` widths (where the lips meet, as the tal80dlc
+labellers mark the corners), moving an end inwards by at most ``END_IN`` expected widths.
+tal80dlc, auto box width against the labelled corner distance on rest frames, 20 clips: 14
+within 5 %, median 3.7 %, max 25 % (the fraction of the centre alone: 3, 12 %, 28 %); the
+constants were chosen over all 20 clips together (with ``END_IN`` at 0.06: 15 within 5 %, but the
+TaL close-up's box 179 px wide, and its rest frame 126, a borderline closing frame, open).
+
 Rest frames. Up to ``SAMPLES`` frames spread over the first ``SCAN_S`` seconds are examined. The
 mouth is taken at rest in the frames whose box is least dark (highest dark level, see
 :mod:`analysis.threshold`) -- the more closed half, at most 9, and within 30 % of the observed
@@ -63,6 +75,13 @@ EDGE_FRACTION = 0.6
 THIN_EDGE_FRACTION = 0.7
 MIN_FACE = 0.2
 EDGE_ROWS = 0.1
+END_FLOOR = 0.35
+END_REACH = 0.8
+END_SLOPE = 1.5 / 40
+END_NEAR = 1 / 8
+END_FRAC = 0.8
+END_SIDE = True
+END_IN = 0.04
 
 
 @dataclass(frozen=True)
@@ -177,6 +196,76 @@ def _trace(
     return float(left), float(right + 1), r + 0.5, ref
 
 
+def _walk(on: np.ndarray, start: int, gap: int) -> tuple[int, int]:
+    """The run of ``on`` around ``start``, across gaps of up to ``gap`` columns: (left, right)."""
+    ww = on.shape[0]
+    left = right = start
+    i = start
+    while i > 0:
+        j = i - 1
+        while j >= 0 and not on[j] and i - j <= gap:
+            j -= 1
+        if j < 0 or not on[j]:
+            break
+        left = i = j
+    i = start
+    while i < ww - 1:
+        j = i + 1
+        while j < ww and not on[j] and j - i <= gap:
+            j += 1
+        if j >= ww or not on[j]:
+            break
+        right = i = j
+    return left, right
+
+
+def _corners(resp: np.ndarray, found: tuple[float, float, float, float], ew: float, cx: float,
+             half: int) -> tuple[float, float, float, float]:
+    """Close-ups: the line's ends from the shape of its response rather than a fraction of the
+    centre's (a mouth lit from one side has a weak half; a crease runs on into the cheek).
+
+    Along the band of the line: the extent where the response stays above ``END_FLOOR`` of the
+    centre's; at each end, between that extent and where the response first reaches
+    ``END_REACH`` of the centre's, the steepest rise (fall) over ``END_SLOPE`` expected widths;
+    from there inwards, the first column at ``END_FRAC`` of the highest response within
+    ``END_NEAR`` widths: the corner (where the lips meet, as a labeller marks it)."""
+    hh, ww = resp.shape
+    r = int(found[2] - 0.5)
+    band = resp[max(0, r - half) : r + half + 1].max(axis=0)
+    k = max(1, int(round(ew / 40)))
+    band = np.convolve(band, np.ones(k) / k, mode="same")
+    ref = found[3]
+    start = int(np.clip(round(cx), 0, ww - 1))
+    if not band[start] > END_FLOOR * ref:
+        return found
+    lo_l, lo_r = _walk(band > END_FLOOR * ref, start, max(1, int(round(ew / 25))))
+    s = max(1, int(round(END_SLOPE * ew)))
+    if ww <= 2 * s:
+        return found
+    d = np.zeros(ww)
+    d[s:-s] = band[2 * s :] - band[: -2 * s]
+    side = band[lo_l : start + 1]
+    hi = np.flatnonzero(side >= END_REACH * (side.max() if END_SIDE else ref))
+    a1 = lo_l + (int(hi[0]) if hi.size else start - lo_l)
+    left = lo_l + int(np.argmax(d[lo_l : a1 + 1]))
+    side = band[start : lo_r + 1][::-1]
+    hi = np.flatnonzero(side >= END_REACH * (side.max() if END_SIDE else ref))
+    b0 = lo_r - (int(hi[0]) if hi.size else lo_r - start)
+    right = b0 + int(np.argmin(d[b0 : lo_r + 1]))
+    m = max(2, int(round(END_NEAR * ew)))
+    seg = band[left : left + m]
+    left += int(np.flatnonzero(seg >= END_FRAC * seg.max())[0])
+    a = max(0, right - m + 1)
+    seg = band[a : right + 1]
+    right = a + int(np.flatnonzero(seg >= END_FRAC * seg.max())[-1])
+    # inwards by at most END_IN expected widths (a weak end of the line is not its corner)
+    left = min(left, int(found[0] + END_IN * ew))
+    right = max(right, int(found[1] - 1 - END_IN * ew))
+    if right <= left:
+        return found
+    return float(left), float(right + 1), found[2], found[3]
+
+
 def _row_prior(hh: int, row_prior: tuple[float, float] | None, s: float) -> np.ndarray | None:
     if row_prior is None:
         return None
@@ -201,6 +290,7 @@ def find_mouth_line(
     centre_x: float | None = None,
     row_prior: tuple[float, float] | None = None,
     thin: bool = False,
+    corners: bool = False,
 ) -> MouthLine | None:
     """The mouth line in a grey image (H, W) uint8, or None (see the module docstring).
 
@@ -208,7 +298,8 @@ def find_mouth_line(
     mouth centre column (default the image centre); ``row_prior``: (row, sigma) in px of a
     Gaussian prior on the line's row (default none). ``thin``: also look, at full resolution, for
     a line only a few pixels thick, dark or light (a rendered slit, or a saliva film between
-    closed lips), and keep whichever line is longer.
+    closed lips), and keep whichever line is longer. ``corners``: the ends from the shape of the
+    response (:func:`_corners`, close-ups) instead of a fraction of its centre.
     """
     h, w = grey.shape
     s = min(1.0, 200.0 / max(expected_width, 1.0))  # analyse at <= 200 px per mouth width
@@ -221,6 +312,8 @@ def find_mouth_line(
     bh = _clear_edges(bh.astype(np.float32), max(2, int(round(EDGE_ROWS * ew))))
     found = _trace(bh, ew, cx, max(1, ln // 2), _row_prior(g.shape[0], row_prior, s),
                    EDGE_FRACTION)
+    if corners and found is not None:
+        found = _corners(bh, found, ew, cx, max(1, ln // 2))
     best = None if found is None else (found[0] / s, found[1] / s, found[2] / s, found[3])
     if thin:
         se = cv2.getStructuringElement(cv2.MORPH_RECT, (1, 5))
@@ -233,6 +326,8 @@ def find_mouth_line(
         resp = _clear_edges(resp.astype(np.float32), max(2, int(round(EDGE_ROWS * expected_width))))
         fine = _trace(resp, expected_width, cx1, 2, _row_prior(h, row_prior, 1.0),
                       THIN_EDGE_FRACTION)
+        if corners and fine is not None:
+            fine = _corners(resp, fine, expected_width, cx1, 2)
         if fine is not None and (best is None or fine[1] - fine[0] > best[1] - best[0]):
             best = fine
     if best is None:
@@ -260,7 +355,7 @@ def _face_line(grey: np.ndarray, face: tuple[int, int, int, int]) -> MouthLine |
 
 def _lips_line(grey: np.ndarray) -> MouthLine | None:
     H, W = grey.shape
-    line = find_mouth_line(grey, 0.6 * W, row_prior=(H / 2.0, 0.25 * H), thin=True)
+    line = find_mouth_line(grey, 0.6 * W, row_prior=(H / 2.0, 0.25 * H), thin=True, corners=True)
     if line is None or line.width < 0.2 * W:
         return None
     return line

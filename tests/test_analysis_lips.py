@@ -146,8 +146,9 @@ def test_tal80dlc_heights_against_hand_labels(tal80dlc):
 def test_tal80dlc_auto_box_is_on_the_mouth(tal80dlc):
     """--box auto on the close-ups: on the mouth line, not the jaw against the dark background at
     the frame's bottom edge (where it used to land: 320 px wide boxes); the width against the
-    labelled corner distance on rest frames (measured: within 1-28 %, median 12 %; issue 11's
-    target 5 % not reached: the corners' ends of the line fade in beards, run on in creases)."""
+    labelled corner distance on rest frames (measured: 14 of the 20 clips within 5 %, median
+    3.7 %, max 25 %; before the corners came from the line's shape: 3 within 5 %, median 12 %, max
+    28 %; issue 11's target is every clip within 5 %)."""
     from analysis import auto_box
 
     rel, dy = [], []
@@ -161,7 +162,7 @@ def test_tal80dlc_auto_box_is_on_the_mouth(tal80dlc):
     rel, dy = np.abs(rel), np.array(dy)
     print(f"auto box width |w/W - 1|: median {np.median(rel):.3f} max {rel.max():.3f}; within 5 %: "
           f"{(rel <= 0.05).sum()}/{len(rel)}; row error median {np.median(dy):.3f} W")
-    assert rel.max() <= 0.32 and np.median(rel) <= 0.15
+    assert rel.max() <= 0.27 and np.median(rel) <= 0.045 and (rel <= 0.05).sum() >= 14
     assert dy.max() <= 0.15
 
 
