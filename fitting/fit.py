@@ -15,7 +15,7 @@ from ._errors import FitError
 from .objective import (
     PARAMETERS,
     FitProblem,
-    current_values,
+    start_values,
     from_theta,
     residual_function,
     residuals,
@@ -165,7 +165,7 @@ def fit(
     ``converged=False`` and optimistix's message (``throw=False``); one that produces NaN raises
     :class:`FitError`.
     """
-    start = {**current_values(problem), **(start or {})}  # missing start values: the scene's
+    start = {**start_values(problem), **(start or {})}  # missing start values: the scene's (or defaults)
     theta0 = to_theta(problem, start)
     if jax.config.jax_enable_x64:  # optimistix builds its damping terms in the default float type
         theta0 = theta0.astype(jnp.float64)

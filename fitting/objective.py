@@ -58,6 +58,8 @@ __all__ = [
     "FitProblem",
     "make_problem",
     "simulated_curves",
+    "start_values",
+    "DEFAULT_START",
     "residuals",
     "residual_function",
     "to_theta",
@@ -237,6 +239,21 @@ def to_theta(problem: FitProblem, values: dict[str, float]) -> Array:
 def from_theta(problem: FitProblem, theta: Array) -> dict[str, Array]:
     """θ → natural parameter values (traceable)."""
     return {n: (jnp.exp(theta[i]) if PARAMETERS[n].log else theta[i]) for i, n in enumerate(problem.names)}
+
+
+#: Start values of log-fitted parameters whose scene value is not positive (the presets have no
+#: evaporation): 100 /s, moisture gone from the paper's M0 = 100 in 1 s (the TaL clip fitted ~180 /s).
+DEFAULT_START = {"evaporation_rate": 100.0}
+
+
+def start_values(problem: FitProblem) -> dict[str, float]:
+    """The start of a fit when none is given: the scene's values, with :data:`DEFAULT_START` for a
+    log-fitted parameter that is not positive in the scene."""
+    out = current_values(problem)
+    for n, v in out.items():
+        if PARAMETERS[n].log and not v > 0:
+            out[n] = DEFAULT_START[n]
+    return out
 
 
 def current_values(problem: FitProblem) -> dict[str, float]:

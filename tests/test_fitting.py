@@ -222,3 +222,19 @@ def test_target_window_shifts_times_and_refuses_empty_windows():
         target.window(0.0, 0.3)
     with pytest.raises(FitError, match="fewer than 3 frames"):
         target.window(0.0, 0.05)
+
+
+def test_a_fit_without_start_values_starts_from_sensible_defaults(mesh):
+    """The presets have no evaporation (φ = 0), which log space cannot hold: a fit given no start
+    (``jaxlips fit VIDEO`` with no --start) starts it at 100 /s instead of failing (issue #14)."""
+    from fitting.objective import DEFAULT_START, start_values
+
+    scene, _ = scenario_scene("single", mesh, fps=30, hard=False, dtype=jnp.float64)
+    assert float(scene.moisture.evaporation_rate) == 0.0
+    t = np.arange(4) / 30
+    target = Target(t=t, values=np.zeros((3, 4)), count=np.zeros(4))
+    problem = make_problem(scene, mesh, target, names=("glue_strength", "evaporation_rate", "muscle_gain"))
+    start = start_values(problem)
+    assert start["evaporation_rate"] == DEFAULT_START["evaporation_rate"] == 100.0
+    assert start["glue_strength"] == pytest.approx(0.08) and start["muscle_gain"] == pytest.approx(80.0)
+    assert np.all(np.isfinite(np.asarray(to_theta(problem, start))))
