@@ -61,7 +61,9 @@ per-column shift of the rest lips' profile (NCC)        0.050       0.21     +0.
 strongest vertical gradients around the seed            0.060       0.17     +0.01  0.76
 =====================================================  ==========  =======  =====  ==========
 
-(The last two were prototypes outside the pipeline, not kept.) Short of issue 11's targets
+(The last two were prototypes outside the pipeline, not kept.) With ``--box auto`` (its
+close-up corners, :mod:`analysis.autobox`): median 0.021, p90 0.100, bias -0.00, open/closed
+0.90; per clip in ``benchmarks/bench_analysis.py --labels``. Short of issue 11's targets
 (median 0.02, p90 0.05, 95 % agreement): on greyscale close-ups where the teeth are as grey as
 the lips (082_aud, 057_aud, 080_aud) the walk stops at the teeth and the opening is measured
 0.1-0.2 W too low, or missed. GRID (colour, ~45 px mouths), Pearson r of the total area with
