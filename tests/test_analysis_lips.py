@@ -239,7 +239,7 @@ def test_tal_closeup_wide_opening_spans_the_mouth(shared):
     assert c.info["method"] == "lips" and c.info["threshold"] is None
     thr = extract(shared("data", "real", "tal", "tal80_70ms_003_cal_lips.mp4"), method="threshold")
     assert thr.width[156] < 0.3 and thr.count[16] == 0
-    assert c.width[156] >= 0.9  # the threshold method: 0.14 W; measured 0.97
+    assert c.width[156] >= 0.9  # the threshold method: 0.15 W; measured 0.99
     assert c.count[16] > 0 and c.count[96] > 0  # the threshold method: closed
     # lips together at rest (frames 0-9, 126-128, 272-297 by eye): no opening
     rest = list(range(0, 10)) + list(range(126, 129)) + list(range(272, 298))
