@@ -106,6 +106,9 @@ def run_fit(args: argparse.Namespace) -> int:
     if args.out is not None:
         if args.out.exists() and not args.out.is_dir():
             raise FitError(f"--out {args.out} exists and is not a folder")
+        from jaxlips.io.atomic import check_writable
+
+        check_writable(args.out, folder=True)  # before the fit, not after
     start = _parse_start(args.start)
     rise = OPENING_RISE if args.rise is None else float(args.rise)
     if args.dt_max is not None and not 0 < args.dt_max <= 5e-4:

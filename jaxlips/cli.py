@@ -17,7 +17,7 @@ __all__ = ["main"]
 def _user_errors() -> tuple[type[BaseException], ...]:
     from .errors import JaxlipsError
 
-    errors: list[type[BaseException]] = [JaxlipsError, FileNotFoundError, PermissionError]
+    errors: list[type[BaseException]] = [JaxlipsError, OSError]
     try:
         from analysis import AnalysisError
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["JaxlipsError", "MeshError", "ModelFileError", "UnstableTimeStepError", "SimulationError"]
+__all__ = ["JaxlipsError", "MeshError", "ModelFileError", "UnstableTimeStepError", "SimulationError", "OutputError"]
 
 
 class JaxlipsError(Exception):
@@ -23,3 +23,7 @@ class UnstableTimeStepError(JaxlipsError, ValueError):
 
 class SimulationError(JaxlipsError, RuntimeError):
     """A run produced NaN/inf or otherwise failed."""
+
+
+class OutputError(JaxlipsError, OSError):
+    """An output file or folder cannot be written; the message names the user's path."""

@@ -334,7 +334,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--resolution", type=_resolution, default="paper", help="coarse, medium, paper or nx,ny,nz")
     p.add_argument("--duration", type=float, default=None, help="simulated time in s (default: the preset's, 1 s)")
     p.add_argument("--fps", type=float, default=60.0)
-    p.add_argument("--out", default=None, help="output directory (default: print the summary only)")
+    p.add_argument("--out", default=None,
+                   help="output folder, created if missing (default: print the summary only)")
     p.add_argument("--glue-strength", type=float, default=None)
     p.add_argument("--evaporation-rate", type=float, default=None)
     p.add_argument("--lambda-max", type=float, default=None)
@@ -364,6 +365,13 @@ def run_simulate(args: argparse.Namespace) -> int:
         raise JaxlipsError(f"--duration must be positive, got {args.duration}")
     if not args.fps > 0:
         raise JaxlipsError(f"--fps must be positive, got {args.fps}")
+    from .io.atomic import check_writable
+
+    if args.out is not None:  # every output location is checked before the simulation runs
+        check_writable(args.out, folder=True)
+    for path in (args.video, args.plot, args.overlay):
+        if path:
+            check_writable(path)
     try:
         summary = run_scenario(
             args.scenario,

@@ -254,4 +254,4 @@ def test_simulate_command_writes_npz_and_summary(tmp_path):
     assert summary["frames"] == 3 and summary["parameters"]["glue_strength"] == 0.1
     assert summary["parameters"]["lambda_max"] == 1.5 and summary["parameters"]["initial_moisture"] == 90
     assert summary["mouth_width"] == pytest.approx(0.05) and len(summary["saliva_broken_frame"]) == 24
-    assert not list(tmp_path.glob(".tmp-*"))
+    assert not list(tmp_path.glob(".*"))  # no temporary file left (the atomic writer makes .NAME.*)

@@ -23,7 +23,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         ),
     )
     p.add_argument("model", type=Path, help="NiftySim model file (.xml)")
-    p.add_argument("--out", type=Path, default=None, help="output file for the final displacements (default: none)")
+    p.add_argument("--out", type=Path, default=None, help="output file for the final displacements; its folder is created if missing (default: none)")
     p.add_argument(
         "--dtype", choices=("float32", "float64"), default="float64",
         help="floating-point precision (NiftySim itself runs float32; default float64)",
@@ -55,6 +55,11 @@ def compare_displacements(u: np.ndarray, ref_path: Path) -> float:
 
 def run_niftysim(args: argparse.Namespace) -> int:
     import jax
+
+    from .atomic import check_writable
+
+    if args.out is not None:  # before the run
+        check_writable(args.out)
 
     if args.dtype == "float64":
         jax.config.update("jax_enable_x64", True)
