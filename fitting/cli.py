@@ -1,7 +1,7 @@
 """``jaxlips fit``: fit glue strength and evaporation rate to a video (or its curves CSV).
 
 With no input it runs the built-in demo: render a synthetic mouth with known parameters (60 fps,
-coarse mesh), extract its curves with OpenCV, fit from a start 2× off and print recovered vs true
+coarse mesh), extract its curves with OpenCV, fit from a start 2× off in glue strength and evaporation rate (the gain from its default) and print recovered vs true
 values. The synthetic video starts when the muscles do, so the demo fits the onset only if asked
 (``--fit glue_strength,evaporation_rate,muscle_gain,onset``); on a real video the onset is fitted.
 
@@ -164,13 +164,19 @@ def run_fit(args: argparse.Namespace) -> int:
         print("comparison: the best non-sticky fit (" + ", ".join(ns_names) + ")", file=sys.stderr)
         ns_start = {n: result.values[n] for n in ns_names if n in result.values}
         ns = fit(make_problem(ns_scene, mesh, target, ns_names), ns_start or None,
-                 max_steps=min(args.max_steps, NONSTICKY_MAX_STEPS), progress=False, search=False, **tol)
+                 max_steps=min(args.max_steps, NONSTICKY_MAX_STEPS), progress=True, search=False, **tol)
         nonsticky_curves = ns.fitted
         l2s, l2n = result.l2(), ns.l2()
-        extra["nonsticky"] = {"values": ns.values, "l2": l2n, "converged": ns.converged}
-        extra["l2_ratio_nonsticky_over_sticky"] = {m: (l2n[m] / l2s[m] if l2s[m] > 0 else None) for m in l2s}
+        extra["nonsticky"] = {"values": ns.values, "l2": l2n, "converged": ns.converged, "message": ns.message}
+        ratio = {m: (l2n[m] / l2s[m] if l2s[m] > 0 else None) for m in l2s}
+        extra["l2_ratio_nonsticky_over_sticky"] = ratio
+        print(("non-sticky fit: converged" if ns.converged else f"non-sticky fit: NOT converged ({ns.message})")
+              + f" after {ns.iterations} iterations", file=sys.stderr)
         print("L2 to the video, sticky vs non-sticky: " + ", ".join(
             f"{m} {l2s[m]:.3g} vs {l2n[m]:.3g}" for m in l2s), file=sys.stderr)
+        print("L2 ratio non-sticky / sticky (above 1: the sticky model follows the video better; the paper "
+              "found ~2.7): " + ", ".join(f"{m} {r:.2f}" if r is not None else f"{m} n/a" for m, r in ratio.items()),
+              file=sys.stderr)
     if truth is not None:
         extra["truth"] = truth
         rel = {k: result.values[k] / v - 1 for k, v in truth.items() if k in result.values}

@@ -2,7 +2,7 @@
 
 Runs the fit demo (``jaxlips fit`` with no input): simulate a sticky mouth with known glue strength
 and evaporation rate on the coarse mesh, hard-render it to frames, extract its opening curves with
-the OpenCV pipeline, fit the parameters from a start 2x off and print recovered vs true values; the
+the OpenCV pipeline, fit the parameters from a start 2x off in glue strength and evaporation rate (the muscle gain from its default) and print recovered vs true values; the
 results go to ``--out`` (default ``jaxlips-demo/``: params.json, curves.csv, fit.png).
 
 ``--niftysim MODEL`` instead runs one of NiftySim's reference models from the shared data with the

@@ -13,6 +13,7 @@ from fitting.fit import LevenbergMarquardt, termination_norm
 from jaxlips.cli import main
 from jaxlips.mesh import mouth_mesh
 from jaxlips.scenarios import scenario_scene
+from jaxlips.scene import simulate
 
 
 DT_MAX = None  # the mesh's default step (coarse: 1.9e-4 s, set by its tissue)
@@ -238,3 +239,23 @@ def test_a_fit_without_start_values_starts_from_sensible_defaults(mesh):
     assert start["evaporation_rate"] == DEFAULT_START["evaporation_rate"] == 100.0
     assert start["glue_strength"] == pytest.approx(0.08) and start["muscle_gain"] == pytest.approx(80.0)
     assert np.all(np.isfinite(np.asarray(to_theta(problem, start))))
+
+
+def test_fit_command_reports_the_nonsticky_comparison(tmp_path, capsys, mesh):
+    """The non-sticky comparison prints its progress, its convergence and the L2 ratio per metric
+    with its meaning (issue #14, item 4: silent for minutes, convergence only in params.json)."""
+    from analysis.curves import write_csv
+    from jaxlips.scenarios import soft_curves, with_rest
+
+    scene, _ = scenario_scene("single", mesh, fps=30, hard=False, evaporation_rate=100.0, dtype=jnp.float32)
+    tr = simulate(scene, n_frames=12)
+    pos, dam, t = with_rest(mesh, np.asarray(tr.u), np.asarray(tr.damage), np.asarray(scene.initial_damage),
+                            np.asarray(tr.time))
+    csv = write_csv(soft_curves(mesh, pos, dam, t), tmp_path / "curves.csv")
+    rc = main(["fit", str(csv), "--fit", "muscle_gain", "--no-search", "--max-steps", "2", "--tolerance", "1e-2"])
+    err = capsys.readouterr().err
+    assert rc in (0, 1)
+    assert "comparison: the best non-sticky fit (muscle_gain)" in err
+    assert "non-sticky fit: converged" in err or "non-sticky fit: NOT converged" in err
+    assert "L2 ratio non-sticky / sticky (above 1: the sticky model follows the video better" in err
+    assert err.count("iter ") >= 2  # progress lines of both fits
