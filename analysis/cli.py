@@ -9,8 +9,6 @@ from __future__ import annotations
 import argparse
 import sys
 
-import numpy as np
-
 from ._errors import AnalysisError
 
 __all__ = ["add_parser", "run_extract"]
@@ -169,6 +167,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    help="show a progress line on stderr (default: only when stderr is a terminal)")
     g.add_argument("--no-progress", dest="progress", action="store_false",
                    help="never show the progress line")
+    p.add_argument("--strict", action="store_true",
+                   help="a truncated or partly undecodable video (fewer frames decoded than the container "
+                        "announces, or a file cut short of its own headers) is an error (exit 2, nothing "
+                        "written); by default it is a warning on stderr and the decoded frames are analysed")
     p.set_defaults(func=run_extract)
     return p
 
@@ -180,7 +182,7 @@ def run_extract(args: argparse.Namespace) -> int:
     from .pipeline import extract
     from .plots import ContactSheet, plot_curves
     from .progress import NoProgress, TextProgress
-    from .video import probe
+    from .video import decode_shortfall, probe
 
     outputs = [o for o in (args.out, args.plot, args.overlay, args.json) if o]
     if len(set(outputs)) != len(outputs):
@@ -215,16 +217,12 @@ def run_extract(args: argparse.Namespace) -> int:
     )
     ci = curves.info
     n = len(curves)
-    # compare durations, not counts: some AVI indexes hold an empty entry after every coded frame
-    # (the container's count and rate are then twice what decodes, see analysis/video.py)
-    period = float(np.median(np.diff(curves.t))) if n > 1 else float("nan")
-    if (info.frame_count > 0 and np.isfinite(info.fps) and np.isfinite(period)
-            and n * period < info.frame_count / info.fps - 2.0 * period):
-        print(
-            f"jaxlips extract: warning: decoded {n} of the {info.frame_count} frames the container "
-            "reports (truncated or damaged video?); the curves cover the decoded frames",
-            file=sys.stderr,
-        )
+    shortfall = decode_shortfall(info, curves.t)
+    if shortfall is not None:
+        if args.strict:
+            raise AnalysisError(f"{args.video}: {shortfall} (--strict)")
+        print(f"jaxlips extract: warning: {args.video}: {shortfall}; the curves cover the decoded "
+              "frames (--strict makes this an error)", file=sys.stderr)
     written = []
     if args.out:
         written.append(str(write_csv(curves, args.out)))

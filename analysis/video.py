@@ -29,7 +29,7 @@ import numpy as np
 
 from ._errors import AnalysisError
 
-__all__ = ["Frame", "VideoInfo", "probe", "iter_frames", "is_path", "DEFAULT_FPS"]
+__all__ = ["Frame", "VideoInfo", "probe", "iter_frames", "is_path", "DEFAULT_FPS", "container_cut", "decode_shortfall"]
 
 DEFAULT_FPS = 60.0
 """Frame rate assumed for bare-array sources without timestamps (the reference paper's 60 fps)."""
@@ -96,6 +96,109 @@ def probe(path: str | os.PathLike) -> VideoInfo:
         )
     finally:
         cap.release()
+
+
+def _mpeg_ps_end(fh, size: int) -> int | None:
+    """Where the last MPEG program-stream packet ends by its own header (None: not a PS file)."""
+    pos = n = 0
+    while pos + 4 <= size:
+        fh.seek(pos)
+        head = fh.read(14)
+        if head[:3] != b"\x00\x00\x01":
+            return pos if n else None  # not a start code: stop (no verdict on what follows)
+        code = head[3]
+        if code == 0xB9:  # MPEG_program_end_code
+            return pos + 4
+        if code == 0xBA:  # pack header: MPEG-1 12 bytes, MPEG-2 14 + stuffing
+            if len(head) < 5:
+                return pos + 12
+            mpeg2 = head[4] >> 6 == 1
+            end = pos + (14 + (head[13] & 7 if len(head) == 14 else 0) if mpeg2 else 12)
+        elif code >= 0xBB:  # system header or PES packet: a 16-bit length
+            if len(head) < 6:
+                return pos + 6
+            end = pos + 6 + int.from_bytes(head[4:6], "big")
+        else:
+            return pos if n else None
+        if end > size:
+            return end
+        pos = end
+        n += 1
+    return pos
+
+
+def _chunks_end(fh, size: int, *, header: int, little: bool, iso: bool) -> int:
+    """Where the last top-level chunk ends by the sizes the chunks announce (RIFF or ISO BMFF)."""
+    pos = 0
+    while pos + 8 <= size:
+        fh.seek(pos)
+        head = fh.read(16)
+        length = int.from_bytes(head[4:8] if little else head[0:4], "little" if little else "big")
+        if iso:
+            if length == 1 and len(head) >= 16:
+                length = int.from_bytes(head[8:16], "big")
+            elif length == 0:  # to the end of the file
+                return size
+            elif length < 8:
+                return size  # malformed: no verdict
+            end = pos + length
+        else:
+            end = pos + header + length + (length & 1)
+        if end > size:
+            return end
+        pos = end
+    return pos
+
+
+def container_cut(path: str | os.PathLike) -> tuple[int, int] | None:
+    """``(bytes the container announces, bytes the file holds)`` when the file ends before the
+    structure its own headers announce (a truncated file), else None.
+
+    Reads only the headers: RIFF (AVI, WAV) chunk sizes, ISO BMFF (MP4, MOV, M4V, 3GP) box sizes and
+    MPEG program-stream (MPG, VOB) pack and packet lengths. Other containers get no verdict (None).
+    """
+    p = Path(path)
+    try:
+        size = p.stat().st_size
+        with open(p, "rb") as fh:
+            head = fh.read(12)
+            if len(head) < 12:
+                return None
+            if head[:4] in (b"RIFF", b"RIFX"):
+                end = _chunks_end(fh, size, header=8, little=head[:4] == b"RIFF", iso=False)
+            elif head[4:8] in (b"ftyp", b"moov", b"mdat", b"free", b"wide", b"skip"):
+                end = _chunks_end(fh, size, header=8, little=False, iso=True)
+            elif head[:4] == b"\x00\x00\x01\xba":
+                end = _mpeg_ps_end(fh, size)
+            else:
+                return None
+    except OSError:
+        return None
+    if end is None or end <= size:
+        return None
+    return end, size
+
+
+def decode_shortfall(info: VideoInfo, t: np.ndarray) -> str | None:
+    """A one-line description of how the decoded frames (time stamps ``t``) fall short of what the
+    container announces (``info``, from :func:`probe`), or None when they cover it.
+
+    Durations are compared, not counts: the TaL80 AVIs (``tal80dlc``) announce ~120 fps and twice the
+    frames that decode (an empty index entry after every coded frame) and cover the same time."""
+    n = len(t)
+    period = float(np.median(np.diff(t))) if n > 1 else float("nan")
+    if (info.frame_count > 0 and np.isfinite(info.fps) and np.isfinite(period)
+            and n * period < info.frame_count / info.fps - 2.0 * period):
+        return (f"decoded {n} of the {info.frame_count} frames the container announces "
+                f"({n * period:.2f} of {info.frame_count / info.fps:.2f} s)")
+    if n == 1 and info.frame_count > 2:
+        return f"decoded 1 of the {info.frame_count} frames the container announces"
+    cut = container_cut(info.path)
+    if cut is not None:
+        announced = f"{info.frame_count}" if info.frame_count > 0 else "an unknown number of"
+        return (f"the file is cut short: it holds {cut[1]} of the {cut[0]} bytes its headers announce "
+                f"(truncated); decoded {n} frames, the container announces {announced}")
+    return None
 
 
 def _iter_file(cap: cv2.VideoCapture, name: str) -> Iterator[Frame]:

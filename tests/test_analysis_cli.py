@@ -204,3 +204,65 @@ def test_output_replaced_atomically(grid, tmp_path, capsys):
     assert rc == 0, err
     assert out.read_text().startswith("frame,t,count")
     shutil.rmtree(tmp_path)
+
+
+# ---------------------------------------------------------------- truncated video (#14 item 6)
+
+
+def _cut(src, dst, nbytes):
+    dst.write_bytes(src.read_bytes()[:nbytes])
+    return dst
+
+
+def test_truncated_video_warns_and_strict_fails(grid, tmp_path, capsys):
+    clip = _cut(grid, tmp_path / "cut.mpg", 20_000)
+    out = tmp_path / "c.csv"
+    rc, stdout, err = cli(["extract", str(clip), "--out", str(out)], capsys)
+    assert rc == 0, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("jaxlips extract: warning:"), err
+    assert "decoded 3 frames" in err and "the container announces 3" in err and "truncated" in err
+    assert out.exists()
+    out.unlink()
+    rc, stdout, err = cli(["extract", str(clip), "--out", str(out), "--strict"], capsys)
+    assert rc == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("jaxlips extract: error:") and "truncated" in err, err
+    assert not out.exists()  # nothing written
+
+
+def test_decode_shortfall_counts_against_announced_frames():
+    from analysis.video import VideoInfo, decode_shortfall
+
+    info = VideoInfo("not-a-file.mp4", 320, 240, 25.0, 75)
+    msg = decode_shortfall(info, np.arange(3) * 0.04)
+    assert msg is not None and "decoded 3 of the 75 frames the container announces" in msg
+    assert decode_shortfall(info, np.arange(75) * 0.04) is None
+    # tal80dlc-like: 120 fps announced, every other index entry empty, the same duration decoded
+    assert decode_shortfall(VideoInfo("x.avi", 320, 240, 120.16, 794), np.arange(397) * 0.01664) is None
+
+
+def test_tal80dlc_avi_does_not_warn(shared, tmp_path, capsys):
+    # the container announces ~120 fps and 2x the frames that decode; the decoded ones cover its duration
+    clip = shared("data", "real", "tal80dlc", "videos", "116_aud.avi")
+    rc, stdout, err = cli(["extract", str(clip), "--strict", "--out", str(tmp_path / "c.csv")], capsys)
+    assert rc == 0, err
+    assert err == ""
+
+
+def test_truncated_containers_are_recognised(grid, shared, tmp_path):
+    from analysis.video import container_cut
+
+    mp4 = tmp_path / "w.mp4"
+    w = cv2.VideoWriter(str(mp4), cv2.VideoWriter_fourcc(*"mp4v"), 30.0, (64, 48))
+    for k in range(10):
+        w.write(np.full((48, 64, 3), 20 * k, np.uint8))
+    w.release()
+    tal = shared("data", "real", "tal80dlc", "videos", "116_aud.avi")
+    for src in (grid, tal, mp4):  # MPEG-PS, RIFF/AVI, ISO BMFF
+        assert container_cut(src) is None, src
+        n = src.stat().st_size
+        cut = container_cut(_cut(src, tmp_path / f"half{src.suffix}", n // 2))
+        assert cut is not None and cut[1] == n // 2 and cut[0] > n // 2, src
+        if src is tal:
+            assert cut[0] == n  # the RIFF header announces the whole file
