@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
 """Set up the project's virtual environment and run its jobs.
 
+    python3 dev.py setup    # create .venv and install the project into it (nothing else)
     python3 dev.py demo     # set up .venv, then run the built-in default job
     python3 dev.py test     # set up .venv, then run the test suite (extra args go to pytest)
 

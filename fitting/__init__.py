@@ -9,16 +9,50 @@ Public API::
     FitError
 """
 
+import sys as _sys
+import types as _types
+
 from ._errors import FitError as FitError
-from .fit import covariance as covariance
-from .fit import fit as fit
-from .objective import PARAMETERS as PARAMETERS
-from .objective import FitProblem as FitProblem
-from .objective import from_theta as from_theta
-from .objective import jacobian as jacobian
-from .objective import make_problem as make_problem
-from .objective import residuals as residuals
-from .objective import simulated_curves as simulated_curves
-from .objective import to_theta as to_theta
-from .result import FitResult as FitResult
-from .target import Target as Target
+
+# Imported on first use (PEP 562): ``fitting.cli`` builds the ``jaxlips fit`` parser without jax.
+_LAZY = {
+    "covariance": "fit",
+    "fit": "fit",
+    "PARAMETERS": "objective",
+    "FitProblem": "objective",
+    "from_theta": "objective",
+    "jacobian": "objective",
+    "make_problem": "objective",
+    "residuals": "objective",
+    "simulated_curves": "objective",
+    "to_theta": "objective",
+    "FitResult": "result",
+    "Target": "target",
+}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))
+
+
+class _Package(_types.ModuleType):
+    """Keeps ``fitting.fit`` the function: importing the submodule ``fitting.fit`` would otherwise
+    bind the module over it (the eager ``from .fit import fit`` used to rebind it afterwards)."""
+
+    def __setattr__(self, name, value):
+        if name == "fit" and isinstance(value, _types.ModuleType):
+            return
+        super().__setattr__(name, value)
+
+
+_sys.modules[__name__].__class__ = _Package

@@ -26,15 +26,35 @@ from .errors import MeshError as MeshError  # noqa: E402
 from .errors import ModelFileError as ModelFileError  # noqa: E402
 from .errors import SimulationError as SimulationError  # noqa: E402
 from .errors import UnstableTimeStepError as UnstableTimeStepError  # noqa: E402
-from .loads import LoadShape as LoadShape  # noqa: E402
-from .materials import NeoHookean as NeoHookean  # noqa: E402
-from .tled import BoundaryConditions as BoundaryConditions  # noqa: E402
-from .tled import TLEDModel as TLEDModel  # noqa: E402
-from .tled import Trajectory as Trajectory  # noqa: E402
-from .tled import critical_time_step as critical_time_step  # noqa: E402
-from .tled import internal_force as internal_force  # noqa: E402
-from .tled import lumped_mass as lumped_mass  # noqa: E402
-from .tled import make_model as make_model  # noqa: E402
-from .tled import simulate as simulate  # noqa: E402
+
+# The solver's names are imported on first use (PEP 562), so that ``jaxlips --help`` and the
+# subcommands' parsers do not import jax (seconds); ``from jaxlips import simulate`` works as before.
+_LAZY = {
+    "LoadShape": "loads",
+    "NeoHookean": "materials",
+    "BoundaryConditions": "tled",
+    "TLEDModel": "tled",
+    "Trajectory": "tled",
+    "critical_time_step": "tled",
+    "internal_force": "tled",
+    "lumped_mass": "tled",
+    "make_model": "tled",
+    "simulate": "tled",
+}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))
+
 
 __version__ = "0.1.0"

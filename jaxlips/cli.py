@@ -8,6 +8,7 @@ user can act on into a one-line message and a non-zero exit status, with no trac
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Sequence
 
@@ -39,8 +40,24 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _quiet_opencv() -> None:
+    """Silence OpenCV's own log lines (``[ WARN:0@0.3] global cap.cpp:...``): the command line
+    reports what went wrong itself, on one line. The variable is read when cv2 is first imported;
+    where it already is (a caller imported it), its log level is set directly."""
+    os.environ.setdefault("OPENCV_LOG_LEVEL", "SILENT")
+    os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
+    cv2 = sys.modules.get("cv2")
+    if cv2 is not None:
+        try:
+            cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
+        except AttributeError:  # pragma: no cover - builds without cv2.utils.logging
+            pass
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    _quiet_opencv()
     parser = build_parser()
+    _quiet_opencv()  # building the parsers may have imported cv2
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)

@@ -22,11 +22,24 @@ __all__ = ["add_parser", "run_demo"]
 _MODELS = ("cubehex10", "block_compress", "single_hex_uniaxial", "single_hex_guide")
 
 
+_DESCRIPTION = """\
+Run the built-in default job, the fit demo ('jaxlips fit' with no input): simulate a sticky mouth
+with known glue strength and evaporation rate on the coarse mesh, render it to frames, extract its
+opening curves with the OpenCV pipeline, fit the parameters and print recovered against true
+values. The results go to --out: params.json, curves.csv and fit.png.
+
+--niftysim MODEL instead runs one of NiftySim's reference models from the shared data with the TLED
+solver and prints how far its result is from NiftySim's.
+"""
+
+
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    p = sub.add_parser("demo", help="run the built-in default job (the fit demo)", description=__doc__,
+    p = sub.add_parser("demo", help="run the built-in default job (the fit demo)", description=_DESCRIPTION,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--out", type=Path, default=Path("jaxlips-demo"), help="output folder of the fit demo")
-    p.add_argument("--niftysim", choices=_MODELS, default=None, help="run a NiftySim reference model instead")
+    p.add_argument("--out", type=Path, default=Path("jaxlips-demo"), metavar="DIR",
+                   help="output folder of the fit demo, created if missing (default jaxlips-demo)")
+    p.add_argument("--niftysim", choices=_MODELS, default=None, metavar="MODEL",
+                   help=f"run a NiftySim reference model instead: {', '.join(_MODELS)} (default: the fit demo)")
     p.set_defaults(func=run_demo)
     return p
 

@@ -323,24 +323,64 @@ def _resolution(text: str):
     return text
 
 
+#: the break stretch at full glue (jaxlips.scene.DEFAULT_LAMBDA_MAX, written out so that the parser
+#: is built without importing jax; a test checks the two agree)
+_HELP_LAMBDA_MAX = 1.8
+
+_SIMULATE_DESCRIPTION = """\
+Simulate one of the paper's sticky-lip animations on the procedural mouth mesh and write its
+trajectory and summary:
+
+  nonsticky  no glue: the lips part along the whole width at once
+  single     uniform glue 0.08: one opening zippering from the centre to the corners
+  double     glue 0.08 with 0.18 on a 4 mm central patch: two openings, then the bridge breaks
+
+--out DIR writes DIR/SCENARIO.npz (positions, displacement, damage, time, gap per frame, the mesh's
+elements and lip contours) and DIR/SCENARIO.json (the scenario and its parameters, frames, when each
+saliva element broke, mouth corners and width). The presets break with the hard switch; --smooth
+uses the differentiable damage. --video writes the hard-rendered frames (the first one the mouth at
+rest), ready for 'jaxlips extract'; the summary then holds the rendered mouth's natural_box
+(x,y,w,h in pixels), the box to give 'jaxlips extract --box'. --plot draws the soft opening metrics
+per frame in the layout of 'jaxlips extract --plot'; --overlay writes a contact sheet of rendered
+frames with the soft opening's contour. Units are SI (m, s).
+"""
+
+_SIMULATE_EPILOG = """\
+example:
+  jaxlips simulate single --resolution coarse --duration 0.4 --out runs --video runs/single.mp4
+"""
+
+
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = sub.add_parser(
         "simulate",
         help="run a sticky-lip scenario (nonsticky, single, double)",
-        description=__doc__,
+        description=_SIMULATE_DESCRIPTION,
+        epilog=_SIMULATE_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("scenario", choices=sorted(SCENARIOS))
-    p.add_argument("--resolution", type=_resolution, default="paper", help="coarse, medium, paper or nx,ny,nz")
-    p.add_argument("--duration", type=float, default=None, help="simulated time in s (default: the preset's, 1 s)")
-    p.add_argument("--fps", type=float, default=60.0)
-    p.add_argument("--out", default=None,
+    p.add_argument("scenario", choices=sorted(SCENARIOS), help="the preset: nonsticky, single or double")
+    p.add_argument("--resolution", type=_resolution, default="paper", metavar="coarse|medium|paper|NX,NY,NZ",
+                   help="mouth mesh: a named resolution or elements along x,y,z (default paper)")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="simulated time in s (default: the preset's, 1 s)")
+    p.add_argument("--fps", type=float, default=60.0, metavar="FPS",
+                   help="frames saved (and rendered) per second of simulated time (default 60)")
+    p.add_argument("--out", default=None, metavar="DIR",
                    help="output folder, created if missing (default: print the summary only)")
-    p.add_argument("--glue-strength", type=float, default=None)
-    p.add_argument("--evaporation-rate", type=float, default=None)
-    p.add_argument("--lambda-max", type=float, default=None)
-    p.add_argument("--initial-moisture", type=float, default=None)
-    p.add_argument("--dtype", choices=("float32", "float64"), default="float32")
+    p.add_argument("--glue-strength", type=float, default=None, metavar="G",
+                   help="glue strength, dimensionless (default the preset's: 0.08 for single and double, "
+                        "0 for nonsticky; for double the base value, the patch keeping its ratio 0.18/0.08)")
+    p.add_argument("--evaporation-rate", type=float, default=None, metavar="PHI",
+                   help="saliva evaporation rate in moisture units per s (moisture starts at 100; "
+                        "default the preset's, 0 /s: no evaporation)")
+    p.add_argument("--lambda-max", type=float, default=None, metavar="L",
+                   help=f"stretch ratio at which fully glued, fully moist saliva breaks, dimensionless "
+                        f"(default {_HELP_LAMBDA_MAX:g})")
+    p.add_argument("--initial-moisture", type=float, default=None, metavar="M",
+                   help="saliva moisture at t = 0, in moisture units (default 100, the critical moisture)")
+    p.add_argument("--dtype", choices=("float32", "float64"), default="float32",
+                   help="floating-point precision of the simulation (default float32)")
     p.add_argument(
         "--reference", action="store_true",
         help="the reference formulation: the saliva as plain solid elements at dt = 1e-5 s (about 10x slower); "
@@ -348,12 +388,16 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--smooth", action="store_true",
-        help="smooth (differentiable) damage at the default temperature instead of the hard switch",
+        help="smooth (differentiable) damage at the default temperature instead of the hard switch (default: hard)",
     )
-    p.add_argument("--video", default=None, metavar="OUT.mp4", help="write the rendered frames (rest frame first) as a video")
-    p.add_argument("--plot", default=None, metavar="CURVES.png", help="plot the soft opening metrics (png, pdf or svg)")
-    p.add_argument("--overlay", default=None, metavar="SHEET.png", help="contact sheet of rendered frames with the soft mask's contour")
-    p.add_argument("--mouth-px", type=int, default=480, help="rendered mouth width in pixels (default 480)")
+    p.add_argument("--video", default=None, metavar="OUT.mp4",
+                   help="write the rendered frames (rest frame first) as a video at --fps (default: none)")
+    p.add_argument("--plot", default=None, metavar="CURVES.png",
+                   help="plot the soft opening metrics (png, pdf or svg; default: none)")
+    p.add_argument("--overlay", default=None, metavar="SHEET.png",
+                   help="contact sheet of rendered frames with the soft mask's contour (png or jpg; default: none)")
+    p.add_argument("--mouth-px", type=int, default=480, metavar="PX",
+                   help="rendered mouth width in pixels (default 480)")
     p.set_defaults(func=run_simulate)
     return p
 
