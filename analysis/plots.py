@@ -18,7 +18,13 @@ from .curves import Curves
 from .outfile import atomic_output, check_writable
 from .pipeline import FrameResult
 
-__all__ = ["plot_curves", "ContactSheet"]
+__all__ = ["plot_curves", "curves_figure", "ContactSheet", "MAX_EVENT_LINES"]
+
+MAX_EVENT_LINES = 9
+"""Merge/split events are drawn as vertical lines only up to this many (more hide the curves; the
+title then gives their number, and ``--json`` lists them)."""
+
+_EVENT_STYLE = {"merge": ("C3", "--"), "split": ("C2", ":")}
 
 _FORMATS = {".png": "png", ".pdf": "pdf", ".svg": "svg", ".jpg": "jpg", ".jpeg": "jpg"}
 
@@ -31,14 +37,11 @@ def _format(path: str | os.PathLike, allowed: tuple[str, ...]) -> str:
     return fmt
 
 
-def plot_curves(curves: Curves, path: str | os.PathLike, *, title: str | None = None) -> Path:
-    """The paper's figures over time: area, width, height (largest opening, normalised), the
-    number of openings, and the frame-to-frame differences of width and area; merge/split events
-    as vertical lines. Written to ``path`` (.png, .pdf or .svg)."""
-    fmt = _format(path, ("png", "pdf", "svg"))
-    check_writable(path)
+def curves_figure(curves: Curves, *, title: str | None = None):
+    """The matplotlib ``Figure`` that :func:`plot_curves` writes (Agg canvas, no pyplot state)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
 
     fig = Figure(figsize=(10, 8), layout="constrained")
     FigureCanvasAgg(fig)
@@ -52,20 +55,43 @@ def plot_curves(curves: Curves, path: str | os.PathLike, *, title: str | None = 
         (curves.d_width, "Δ width / frame"),
         (curves.d_area, "Δ area / frame"),
     ]
+    events = tuple(curves.events)
+    draw = 0 < len(events) <= MAX_EVENT_LINES
     for ax, (y, label) in zip(axes.ravel(), panels):
         if label == "openings":
             ax.step(t, y, where="post", color="k", lw=1)
             ax.set_yticks(range(0, int(max(1, np.max(y, initial=1))) + 1))
         else:
             ax.plot(t, y, color="C0", lw=1.2)
-        for e in curves.events:
-            ax.axvline(e.t, color="C3" if e.kind == "merge" else "C2", lw=0.8, alpha=0.6)
+        if draw:
+            for e in events:
+                colour, style = _EVENT_STYLE.get(e.kind, ("C7", "-"))
+                ax.axvline(e.t, color=colour, ls=style, lw=0.9, alpha=0.8, gid=f"event-{e.kind}")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
     for ax in axes[-1]:
         ax.set_xlabel("t (s)")
-    fig.suptitle(title or "largest mouth opening (W = mouth width)" + (
-        "; red: merge, green: split" if curves.events else ""))
+    heading = title or "largest mouth opening (W = mouth width)"
+    if draw:
+        kinds = [k for k in _EVENT_STYLE if any(e.kind == k for e in events)]
+        handles = [Line2D([], [], color=_EVENT_STYLE[k][0], ls=_EVENT_STYLE[k][1], lw=0.9,
+                          label=f"{k} ({sum(e.kind == k for e in events)})") for k in kinds]
+        fig.legend(handles=handles, loc="outside lower center", ncols=len(handles), title="merge/split events")
+    elif events:
+        heading += (f"\n{len(events)} merge/split events, too many to draw (more than {MAX_EVENT_LINES}); "
+                    "see --json")
+    fig.suptitle(heading)
+    return fig
+
+
+def plot_curves(curves: Curves, path: str | os.PathLike, *, title: str | None = None) -> Path:
+    """The paper's figures over time: area, width, height (largest opening, normalised), the
+    number of openings, and the frame-to-frame differences of width and area; merge/split events
+    as vertical lines with a legend when there are at most :data:`MAX_EVENT_LINES` of them (else
+    their number in the title). Written to ``path`` (.png, .pdf or .svg)."""
+    fmt = _format(path, ("png", "pdf", "svg"))
+    check_writable(path)
+    fig = curves_figure(curves, title=title)
     buf = io.BytesIO()
     fig.savefig(buf, format=fmt, dpi=110)
     with atomic_output(path, "wb") as fh:

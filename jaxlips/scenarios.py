@@ -189,7 +189,8 @@ def run_scenario(
     summary = {
         "scenario": sc.name,
         "description": sc.description,
-        "parameters": {k: v for k, v in asdict(sc).items() if k not in ("name", "description")},
+        # the preset's default duration is not a parameter of the run: "duration" below is the time simulated
+        "parameters": {k: v for k, v in asdict(sc).items() if k not in ("name", "description", "duration")},
         "resolution": resolution if isinstance(resolution, str) else list(resolution),
         "elements": int(mesh.num_elements),
         "nodes": int(mesh.num_nodes),

@@ -266,3 +266,43 @@ def test_truncated_containers_are_recognised(grid, shared, tmp_path):
         assert cut is not None and cut[1] == n // 2 and cut[0] > n // 2, src
         if src is tal:
             assert cut[0] == n  # the RIFF header announces the whole file
+
+
+# ---------------------------------------------------------------- --plot's event lines (#14 item 8)
+
+
+def _curves_with_events(n_events):
+    from analysis import Curves
+    from analysis.tracking import Event
+
+    n = 60
+    t = np.arange(n) / 60.0
+    z = np.zeros(n)
+    events = tuple(Event("merge" if k % 2 else "split", 2 + k, t[2 + k], (1,), (2,)) for k in range(n_events))
+    return Curves(frame=np.arange(n), t=t, count=np.ones(n, int), area=z, width=z, height=z, total_area=z,
+                  events=events)
+
+
+def _event_lines(fig):
+    return [ln for ax in fig.axes for ln in ax.get_lines() if (ln.get_gid() or "").startswith("event-")]
+
+
+def test_plot_draws_few_events_with_a_legend(tmp_path):
+    from analysis.plots import curves_figure, plot_curves
+
+    fig = curves_figure(_curves_with_events(3), title="clip.mp4")
+    assert len(_event_lines(fig)) == 3 * 6  # every panel
+    (legend,) = fig.legends
+    labels = [x.get_text() for x in legend.get_texts()]
+    assert labels == ["merge (1)", "split (2)"]
+    assert plot_curves(_curves_with_events(3), tmp_path / "c.png").stat().st_size > 1000
+
+
+def test_plot_leaves_out_many_events():
+    from analysis.plots import MAX_EVENT_LINES, curves_figure
+
+    fig = curves_figure(_curves_with_events(45), title="clip.mp4")
+    assert _event_lines(fig) == [] and not fig.legends
+    assert "45 merge/split events" in fig._suptitle.get_text()
+    assert MAX_EVENT_LINES < 10
+    assert not _event_lines(curves_figure(_curves_with_events(0)))

@@ -99,7 +99,20 @@ def test_cli_writes_final_displacements(shared, tmp_path, capsys):
     assert rows.shape == (8, 4) and np.array_equal(rows[:, 0], np.arange(8))
     expected = np.loadtxt(ref, comments="#")
     assert np.abs(rows[:, 1:] - expected[:, 1:]).max() < 2e-4 * np.abs(expected[:, 1:]).max()
-    assert "max |u - u_ref| / max |u_ref| = " in capsys.readouterr().out
+    line = capsys.readouterr().out.strip()
+    assert line.startswith("max |u - u_ref| = ") and "% of the largest reference displacement" in line
+    assert line.endswith(": agrees (agreement: within 0.1 %)"), line  # a verdict, not a bare number (#14 item 8)
+
+
+def test_compare_says_when_the_result_differs(shared, tmp_path):
+    from jaxlips.io.niftysim_command import agreement_line
+
+    ref = shared("reference", "niftysim", "outputs", "single_hex_uniaxial_U_final.txt")
+    u = np.loadtxt(ref, comments="#")[:, 1:]
+    line, ok = agreement_line(u, ref)
+    assert ok and line.startswith("max |u - u_ref| = 0.00e+00") and ": agrees" in line
+    line, ok = agreement_line(u * 1.05, ref)
+    assert not ok and "= 5 % of the largest" in line and ": DIFFERS (agreement: within 0.1 %)" in line
 
 
 def test_cli_bad_input_is_one_line_and_nonzero(tmp_path, capsys):

@@ -81,3 +81,17 @@ def test_check_writable_creates_missing_folders_and_refuses_files_as_folders(tmp
         check_writable(f, folder=True)
     with pytest.raises(OutputError, match="is a folder"):
         check_writable(tmp_path)
+
+
+def test_simulate_summary_holds_one_duration(tmp_path):
+    # issue #14 item 8: single.json held "parameters": {"duration": 1.0} (the preset's) beside the
+    # top-level "duration" of the run
+    import json
+
+    from jaxlips.scenarios import run_scenario
+
+    run_scenario("single", resolution="coarse", duration=0.05, out=str(tmp_path))
+    summary = json.loads((tmp_path / "single.json").read_text())
+    assert "duration" not in summary["parameters"]
+    assert summary["duration"] == pytest.approx(0.05) and summary["frames"] == 3
+    assert json.dumps(summary).count('"duration"') == 1

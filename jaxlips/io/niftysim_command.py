@@ -9,7 +9,12 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["add_parser", "run_niftysim", "compare_displacements"]
+__all__ = ["add_parser", "run_niftysim", "compare_displacements", "agreement_line", "AGREEMENT"]
+
+#: largest |u - u_ref|, as a fraction of the largest reference displacement, that counts as agreeing
+#: with the reference (NiftySim runs in float32: our float64 results on its example models differ by
+#: ~1e-5 of the largest displacement; a wrong load, boundary condition or material is percents off)
+AGREEMENT = 1e-3
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -30,15 +35,15 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--compare", type=Path, default=None, metavar="U_REF.txt",
-        help="a reference 'node ux uy uz' file (e.g. NiftySim's output) to report the difference to",
+        help="a reference 'node ux uy uz' file (e.g. NiftySim's output): print the largest difference and "
+        f"whether it agrees (within {AGREEMENT * 100:g} %% of the largest reference displacement; default: none)",
     )
     p.add_argument("--assembly", choices=("scatter", "gather"), default="scatter", help="force assembly method (default scatter)")
     p.set_defaults(func=run_niftysim)
     return p
 
 
-def compare_displacements(u: np.ndarray, ref_path: Path) -> float:
-    """max |u − u_ref| / max |u_ref| against a ``node ux uy uz`` file."""
+def _reference(u: np.ndarray, ref_path: Path) -> np.ndarray:
     from ..errors import ModelFileError
 
     try:
@@ -48,9 +53,29 @@ def compare_displacements(u: np.ndarray, ref_path: Path) -> float:
     if ref.shape != (len(u), 4):
         raise ModelFileError(f"{ref_path}: expected {len(u)} rows of 'node ux uy uz', found shape {ref.shape}")
     order = np.argsort(ref[:, 0])
-    ref_u = ref[order, 1:]
+    return ref[order, 1:]
+
+
+def compare_displacements(u: np.ndarray, ref_path: Path) -> float:
+    """max |u − u_ref| / max |u_ref| against a ``node ux uy uz`` file."""
+    ref_u = _reference(u, ref_path)
     scale = np.abs(ref_u).max()
     return float(np.abs(u - ref_u).max() / (scale if scale > 0 else 1.0))
+
+
+def agreement_line(u: np.ndarray, ref_path: Path, tolerance: float = AGREEMENT) -> tuple[str, bool]:
+    """The line ``--compare`` prints, with its verdict, and whether the two agree: the largest
+    difference, in the model's length unit (NiftySim files carry none; SI models: m) and as a
+    fraction of the largest reference displacement, against ``tolerance`` (that fraction)."""
+    ref_u = _reference(u, ref_path)
+    scale = float(np.abs(ref_u).max())
+    diff = float(np.abs(u - ref_u).max())
+    rel = diff / (scale if scale > 0 else 1.0)
+    ok = bool(rel <= tolerance)
+    verdict = "agrees" if ok else "DIFFERS"
+    line = (f"max |u - u_ref| = {diff:.2e} (model length unit) = {rel * 100:.3g} % of the largest reference "
+            f"displacement {scale:.3g}: {verdict} (agreement: within {tolerance * 100:g} %)")
+    return line, ok
 
 
 def run_niftysim(args: argparse.Namespace) -> int:
@@ -86,6 +111,6 @@ def run_niftysim(args: argparse.Namespace) -> int:
         )
         print(f"wrote {args.out}", file=sys.stderr)
     if args.compare is not None:
-        err = compare_displacements(u, args.compare)
-        print(f"max |u - u_ref| / max |u_ref| = {err:.3e}")
+        line, _ = agreement_line(u, args.compare)
+        print(line)
     return 0
