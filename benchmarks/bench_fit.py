@@ -2,7 +2,7 @@
 the synthetic target, and the time of a fit on the coarse and the paper mesh.
 
 Target: ``fitting.synthetic.synthetic_video`` (single opening, glue 0.08, evaporation 100 1/s, 60 fps,
-0.8 s, rendered and measured by the OpenCV pipeline), Δt = 2e-5 s, float32. Fitted: glue strength,
+0.8 s, rendered and measured by the OpenCV pipeline), the mesh's default Δt, float32 (``--dtype float64``). Fitted: glue strength,
 evaporation rate, muscle gain (the video starts with the muscles, so the onset is known). Start: glue
 and evaporation 2x off, gain at its default. Same tolerance on the parameters for both: 1e-3 on θ
 (log values). Simulations counted: a residual evaluation is one simulation; a Jacobian is one
@@ -36,13 +36,13 @@ NAMES = ("glue_strength", "evaporation_rate", "muscle_gain")
 FPS, DT_MAX = 60.0, None  # None: the mesh's default step
 
 
-def setup(resolution):
+def setup(resolution, dtype=jnp.float32):
     mesh = mouth_mesh(resolution)
     t0 = time.perf_counter()
-    sv = synthetic_video(resolution=mesh, fps=FPS, dt_max=DT_MAX)
+    sv = synthetic_video(resolution=mesh, fps=FPS, dt_max=DT_MAX, dtype=dtype)
     print(f"synthetic target on the {resolution} mesh ({mesh.num_elements} elements): {len(sv.target.t)} frames, "
           f"{time.perf_counter() - t0:.1f} s", flush=True)
-    scene = fit_scene("single", mesh, fps=FPS, dt_max=DT_MAX)
+    scene = fit_scene("single", mesh, fps=FPS, dt_max=DT_MAX, dtype=dtype)
     problem = make_problem(scene, mesh, sv.target, names=NAMES)
     start = {"glue_strength": 2 * TRUE_PARAMETERS["glue_strength"],
              "evaporation_rate": 2 * TRUE_PARAMETERS["evaporation_rate"], "muscle_gain": float(scene.muscles.gain)}
@@ -112,12 +112,15 @@ def main():
     ap.add_argument("--tangents", action="store_true")
     ap.add_argument("--no-nm", action="store_true")
     ap.add_argument("--only", choices=("lm", "lm-no-search", "nm", "nm-search"), default=None, help="run one method only")
+    ap.add_argument("--dtype", choices=("float32", "float64"), default="float32")
     args = ap.parse_args()
+    if args.dtype == "float64":
+        jax.config.update("jax_enable_x64", True)
     if args.tangents:
         for res in ((args.mesh,) if args.mesh != "coarse" else ("coarse", "medium", "paper")):
             tangents(res)
         return
-    mesh, problem, start = setup(args.mesh)
+    mesh, problem, start = setup(args.mesh, jnp.dtype(args.dtype))
     results = []
     if args.only in (None, "lm"):
         results.append(run_lm(problem, start, search=True))
