@@ -72,9 +72,9 @@ def test_files_get_the_mode_of_a_plain_open(tmp_path):
     assert stat.S_IMODE(os.stat(out).st_mode) == stat.S_IMODE(os.stat(plain).st_mode) == file_mode()
 
 
-def test_check_writable_creates_missing_folders_and_refuses_files_as_folders(tmp_path):
+def test_check_writable_creates_nothing_and_refuses_files_as_folders(tmp_path):
     check_writable(tmp_path / "new" / "deeper", folder=True)
-    assert (tmp_path / "new" / "deeper").is_dir() and list((tmp_path / "new" / "deeper").iterdir()) == []
+    assert list(tmp_path.iterdir()) == []  # missing folders are made when the output is written
     f = tmp_path / "f"
     f.write_text("x")
     with pytest.raises(OutputError, match="not a folder"):

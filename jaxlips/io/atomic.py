@@ -28,19 +28,23 @@ def file_mode() -> int:
 
 def check_writable(path: str | os.PathLike, *, folder: bool = False) -> Path:
     """Check, before any work, that ``path`` (a file, or a folder when ``folder``) can be written:
-    its folder is created if missing and a probe file is made and removed there.
+    a probe file is made and removed in the nearest folder that exists on the way to it. Nothing is
+    created: missing folders are made when the output is written.
 
     Raises:
         OutputError: the location cannot be written (one line naming ``path``).
     """
     path = Path(path)
-    where = path if folder else path.parent
     if folder and path.exists() and not path.is_dir():
         raise OutputError(f"cannot write into {path}: it exists and is not a folder")
     if not folder and path.is_dir():
         raise OutputError(f"cannot write {path}: it is a folder")
+    where = path if folder else path.parent
+    while not where.exists() and where != where.parent:
+        where = where.parent
+    if not where.is_dir():
+        raise OutputError(f"cannot write {path}: {where} is not a folder")
     try:
-        where.mkdir(parents=True, exist_ok=True)
         fd, probe = tempfile.mkstemp(dir=where, prefix=".jaxlips-probe-")
         os.close(fd)
         os.unlink(probe)
