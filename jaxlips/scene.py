@@ -56,6 +56,7 @@ max(d_{n−1}, σ((λ(u_n) − λ_c(t_n))/τ)). (The damage acts on the force on
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
@@ -158,11 +159,15 @@ def tissue_time_step(mesh: LipMesh) -> tuple[float, int]:
     return dt, int(others[e])
 
 
+@functools.lru_cache(maxsize=1)
+def _named_meshes() -> dict[str, LipMesh]:
+    return {name: mouth_mesh(name) for name in DEFAULT_DT}
+
+
 def named_resolution(mesh: LipMesh) -> str | None:
     """The name of ``mesh`` if it is one of :func:`~jaxlips.mesh.mouth_mesh`'s named meshes with
     the default geometry, else None."""
-    reference = {name: mouth_mesh(name) for name in DEFAULT_DT}
-    for name, ref in reference.items():
+    for name, ref in _named_meshes().items():
         if ref.num_nodes == mesh.num_nodes and ref.num_elements == mesh.num_elements and np.array_equal(
             ref.elements, mesh.elements
         ) and np.allclose(ref.nodes, mesh.nodes, rtol=0, atol=1e-12):
