@@ -15,6 +15,8 @@ import types as _types
 from ._errors import FitError as FitError
 
 # Imported on first use (PEP 562): ``fitting.cli`` builds the ``jaxlips fit`` parser without jax.
+from jaxlips.lazy_exports import lazy_exports
+
 _LAZY = {
     "covariance": "fit",
     "fit": "fit",
@@ -31,18 +33,7 @@ _LAZY = {
 }
 
 
-def __getattr__(name: str):
-    if name in _LAZY:
-        import importlib
-
-        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__():
-    return sorted(set(globals()) | set(_LAZY))
+__getattr__, __dir__ = lazy_exports(__name__, _LAZY)
 
 
 class _Package(_types.ModuleType):

@@ -29,6 +29,8 @@ from .errors import UnstableTimeStepError as UnstableTimeStepError  # noqa: E402
 
 # The solver's names are imported on first use (PEP 562), so that ``jaxlips --help`` and the
 # subcommands' parsers do not import jax (seconds); ``from jaxlips import simulate`` works as before.
+from .lazy_exports import lazy_exports  # noqa: E402
+
 _LAZY = {
     "LoadShape": "loads",
     "NeoHookean": "materials",
@@ -43,18 +45,7 @@ _LAZY = {
 }
 
 
-def __getattr__(name: str):
-    if name in _LAZY:
-        import importlib
-
-        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__():
-    return sorted(set(globals()) | set(_LAZY))
+__getattr__, __dir__ = lazy_exports(__name__, _LAZY)
 
 
 __version__ = "0.1.0"
