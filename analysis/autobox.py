@@ -176,23 +176,7 @@ def _trace(
         if idx.size == 0:
             return None
         start = int(idx[np.argmin(np.abs(idx - cx))])
-    left = right = start
-    i = start
-    while i > 0:
-        j = i - 1
-        while j >= 0 and not on[j] and i - j <= gap:
-            j -= 1
-        if j < 0 or not on[j]:
-            break
-        left = i = j
-    i = start
-    while i < ww - 1:
-        j = i + 1
-        while j < ww and not on[j] and j - i <= gap:
-            j += 1
-        if j >= ww or not on[j]:
-            break
-        right = i = j
+    left, right = _walk(on, start, gap)
     return float(left), float(right + 1), r + 0.5, ref
 
 
