@@ -34,7 +34,6 @@ Example::
     d = l2_distance(real.t, real.area, sim.t, sim.area)
 """
 
-from ._errors import AnalysisError as AnalysisError
 from .autobox import AutoBox as AutoBox
 from .autobox import auto_box as auto_box
 from .curves import CSV_COLUMNS as CSV_COLUMNS
@@ -44,6 +43,7 @@ from .curves import read_csv as read_csv
 from .curves import read_json as read_json
 from .curves import write_csv as write_csv
 from .curves import write_json as write_json
+from .errors import AnalysisError as AnalysisError
 from .metrics import OPENING_COLUMNS as OPENING_COLUMNS
 from .metrics import frame_difference as frame_difference
 from .metrics import l2_distance as l2_distance

@@ -10,7 +10,8 @@ JSON: ``{"format": "jaxlips-openings", "version": 1, "box": [x, y, w, h], "mouth
 "width", "height", "cx", "cy", "left", "top"}, ...]}, ...], "events": [{"kind", "frame", "t",
 "parents", "children"}, ...]}``.
 
-Both are written atomically (temporary file in the target folder, then a rename).
+Both are written atomically (temporary file in the target folder, then a rename; a missing
+folder is created), by :mod:`jaxlips.io.atomic`.
 """
 
 from __future__ import annotations
@@ -24,9 +25,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ._errors import AnalysisError
+from jaxlips.io.atomic import atomic_open
+
+from .errors import AnalysisError
 from .metrics import OPENING_COLUMNS, frame_difference
-from .outfile import atomic_output
 from .roi import Box
 from .tracking import Event
 
@@ -92,7 +94,7 @@ def _fmt(v: float) -> str:
 def write_csv(curves: Curves, path: str | os.PathLike) -> Path:
     """Write the curves CSV (:data:`CSV_COLUMNS`) atomically; returns the path."""
     cols = [curves.column(c) for c in CSV_COLUMNS]
-    with atomic_output(path) as fh:
+    with atomic_open(path, "w") as fh:
         w = csv.writer(fh, lineterminator="\n")
         w.writerow(CSV_COLUMNS)
         for row in zip(*cols):
@@ -186,7 +188,7 @@ def write_json(curves: Curves, path: str | os.PathLike) -> Path:
         "frames": frames,
         "events": [e.as_dict() for e in curves.events],
     }
-    with atomic_output(path) as fh:
+    with atomic_open(path, "w") as fh:
         json.dump(_jsonable(doc), fh, indent=1)
         fh.write("\n")
     return Path(path)

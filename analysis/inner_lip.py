@@ -92,7 +92,7 @@ import cv2
 import numpy as np
 from scipy.ndimage import median_filter
 
-from ._errors import AnalysisError
+from .errors import AnalysisError
 
 __all__ = ["LipModel", "calibrate_lips", "lip_columns", "lip_mask"]
 

@@ -21,7 +21,7 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
-from ._errors import AnalysisError
+from .errors import AnalysisError
 
 __all__ = [
     "OPENING_COLUMNS",

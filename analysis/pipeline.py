@@ -20,11 +20,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._errors import AnalysisError
 from .autobox import SAMPLES, SCAN_FRAMES, SCAN_S, AutoBox, auto_box, find_mouth_box, sample_frames
 from .curves import Curves
+from .errors import AnalysisError
 from .inner_lip import LipModel, calibrate_lips, lip_mask, pseudo_hue
-from .metrics import measure_openings
+from .metrics import frame_summary, measure_openings
 from .presence import Reference, box_colour, is_visible, reference_colour
 from .roi import Box, parse_box
 from .segment import (
@@ -215,10 +215,7 @@ def extract(
         rec_frame.append(f.index)
         rec_t.append(f.t)
         rec_vis.append(visible)
-        if len(ops):
-            rec_sum.append((len(ops), ops[0, 0], ops[0, 1], ops[0, 2], ops[:, 0].sum()))
-        else:
-            rec_sum.append((0, 0.0, 0.0, 0.0, 0.0))
+        rec_sum.append(frame_summary(ops))
         all_ops.append(ops)
         all_ids.append(ids)
         if progress is not None:

@@ -13,9 +13,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ._errors import AnalysisError
+from jaxlips.io.atomic import atomic_open, check_writable
+
 from .curves import Curves
-from .outfile import atomic_output, check_writable
+from .errors import AnalysisError
 from .pipeline import FrameResult
 
 __all__ = ["plot_curves", "curves_figure", "ContactSheet", "MAX_EVENT_LINES"]
@@ -94,7 +95,7 @@ def plot_curves(curves: Curves, path: str | os.PathLike, *, title: str | None = 
     fig = curves_figure(curves, title=title)
     buf = io.BytesIO()
     fig.savefig(buf, format=fmt, dpi=110)
-    with atomic_output(path, "wb") as fh:
+    with atomic_open(path, "wb") as fh:
         fh.write(buf.getvalue())
     return Path(path)
 
@@ -159,6 +160,6 @@ class ContactSheet:
         ok, data = cv2.imencode("." + fmt, self.image())
         if not ok:
             raise AnalysisError(f"could not encode the contact sheet as {fmt}")
-        with atomic_output(path, "wb") as fh:
+        with atomic_open(path, "wb") as fh:
             fh.write(data.tobytes())
         return Path(path)

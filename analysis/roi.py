@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._errors import AnalysisError
+from .errors import AnalysisError
 
 __all__ = ["Box", "parse_box", "box_from_corners"]
 

@@ -65,7 +65,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from ._errors import AnalysisError
+from .errors import AnalysisError
 from .roi import Box
 
 __all__ = [

@@ -27,7 +27,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ._errors import AnalysisError
+from .errors import AnalysisError
 
 __all__ = ["Frame", "VideoInfo", "probe", "iter_frames", "is_path", "DEFAULT_FPS", "container_cut", "decode_shortfall"]
 

@@ -6,6 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
+import jaxlips
 from analysis import AnalysisError, auto_box, extract, parse_box
 from analysis.roi import Box
 
@@ -136,13 +137,11 @@ def test_auto_box_on_lip_closeup(shared):
 
 @pytest.mark.parametrize("mouth_px", [200, 480])
 def test_simulator_render_at_rest(mouth_px):
-    """The simulator's own hard render of the mouth at rest (jaxlips.render, built alongside)."""
-    render_mod = pytest.importorskip("jaxlips.render")
-    mesh_mod = pytest.importorskip("jaxlips.mesh")
-    mesh = mesh_mod.mouth_mesh()
-    cam = render_mod.Camera.around_mouth(mesh, mouth_px)
-    img = render_mod.render_frame(mesh, mesh.nodes, None, cam)
-    x, y, w, h = render_mod.natural_box(mesh, cam)
+    """The simulator's own hard render of the mouth at rest (jaxlips.render_frame)."""
+    mesh = jaxlips.mouth_mesh()
+    cam = jaxlips.Camera.around_mouth(mesh, mouth_px)
+    img = jaxlips.render_frame(mesh, mesh.nodes, None, cam)
+    x, y, w, h = jaxlips.natural_box(mesh, cam)
     b = auto_box([img] * 4).box
     assert abs(b.x - x) <= 0.05 * w and abs(b.x + b.w - (x + w)) <= 0.05 * w, (b, (x, y, w, h))
 
@@ -152,19 +151,17 @@ def test_simulator_render_mostly_open_uses_the_closed_frames():
     """A short clip of the simulator's mouth closed for 4 frames, then zipped wide open from the
     centre for 7 (strands broken): the majority line is the open cavity's lower edge (about 0.55 of
     the width, well below the mouth line), yet the rest frames are the closed ones."""
-    render_mod = pytest.importorskip("jaxlips.render")
-    mesh_mod = pytest.importorskip("jaxlips.mesh")
-    mesh = mesh_mod.mouth_mesh("coarse")
-    cam = render_mod.Camera.around_mouth(mesh, 480)
+    mesh = jaxlips.mouth_mesh("coarse")
+    cam = jaxlips.Camera.around_mouth(mesh, 480)
     nodes, corners = np.asarray(mesh.nodes), np.asarray(mesh.corners)
     cx, cy = corners[:, 0].mean(), corners[:, 1].mean()
     width = corners[1, 0] - corners[0, 0]
     gap = 0.15 * width * np.clip(1 - np.abs(nodes[:, 0] - cx) / (0.32 * width), 0, None)
     opened = nodes.copy()
     opened[:, 1] += np.where(nodes[:, 1] > cy, gap, -gap)
-    closed = render_mod.render_frame(mesh, nodes, None, cam)
-    wide = render_mod.render_frame(mesh, opened, np.ones(len(mesh.saliva_elements)), cam)
-    x, _, w, _ = render_mod.natural_box(mesh, cam)
+    closed = jaxlips.render_frame(mesh, nodes, None, cam)
+    wide = jaxlips.render_frame(mesh, opened, np.ones(len(mesh.saliva_elements)), cam)
+    x, _, w, _ = jaxlips.natural_box(mesh, cam)
     found = auto_box([closed] * 4 + [wide] * 7)
     b = found.box
     assert found.method == "lips"

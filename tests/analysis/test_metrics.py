@@ -146,7 +146,7 @@ def test_csv_round_trip(tmp_path):
         assert np.allclose(getattr(r, name), getattr(c, name), rtol=1e-8, atol=1e-6), name
     assert r.visible.tolist() == c.visible.tolist()
     assert np.allclose(r.d_area, c.d_area, atol=1e-8)
-    assert not list(tmp_path.glob(".*tmp"))  # no temporary file left behind
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["c.csv"]  # no temporary file left behind
 
 
 def test_read_csv_names_missing_columns(tmp_path):
@@ -180,9 +180,11 @@ def test_json_round_trip(tmp_path):
         read_json(tmp_path / "x.json")
 
 
-def test_writers_refuse_a_missing_folder(tmp_path):
-    with pytest.raises(AnalysisError, match="does not exist"):
-        write_csv(_curves(), tmp_path / "nope" / "c.csv")
+def test_writers_create_a_missing_folder(tmp_path):
+    """The rule of every command that writes (jaxlips.io.atomic): missing folders are made."""
+    p = write_csv(_curves(), tmp_path / "new" / "deeper" / "c.csv")
+    assert read_csv(p).count.tolist() == _curves().count.tolist()
+    assert sorted(x.name for x in p.parent.iterdir()) == ["c.csv"]
 
 
 def test_failed_write_leaves_the_old_file(tmp_path, monkeypatch):

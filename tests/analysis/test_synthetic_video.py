@@ -54,7 +54,7 @@ def extent(mask: np.ndarray) -> tuple[int, int, int]:
 
 def run(img: np.ndarray, box: Box, **kw):
     """The paper's threshold method on one drawn frame (the lips method needs rest frames: see
-    test_analysis_lips.py)."""
+    test_inner_lip.py)."""
     kw.setdefault("method", "threshold")
     kw.setdefault("threshold", THR)
     kw.setdefault("work_width", None)
