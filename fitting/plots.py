@@ -109,13 +109,13 @@ def plot_fit(result: FitResult, path: str | os.PathLike, *, nonsticky: np.ndarra
     """Write ``path`` (PNG/PDF/SVG, atomically): one panel per metric, the residuals, and the fitted
     parameters with the start the fit began from (and the true values when ``result.extra["truth"]``
     holds them)."""
-    from analysis.outfile import atomic_output
+    from jaxlips.io.atomic import atomic_open
 
     fig = fit_figure(result, nonsticky=nonsticky, title=title)
     path = Path(path)
     fmt = path.suffix.lower().lstrip(".") or "png"
     buf = io.BytesIO()
     fig.savefig(buf, format=fmt, dpi=110)
-    with atomic_output(path, "wb") as fh:
+    with atomic_open(path, "wb") as fh:
         fh.write(buf.getvalue())
     return path

@@ -97,15 +97,15 @@ class FitResult:
         return "\n".join(lines)
 
     def write_json(self, path: str | os.PathLike) -> None:
-        from analysis.outfile import atomic_output
+        from jaxlips.io.atomic import atomic_open
 
         path = Path(path)
-        with atomic_output(path, "w") as fh:
+        with atomic_open(path, "w") as fh:
             json.dump(_jsonable(self.to_dict()), fh, indent=1)
 
     def write_csv(self, path: str | os.PathLike, nonsticky: np.ndarray | None = None) -> None:
         """Columns t, target_<m>, fitted_<m>, start_<m> (and nonsticky_<m>) for m in area, width, height."""
-        from analysis.outfile import atomic_output
+        from jaxlips.io.atomic import atomic_open
 
         cols = {"t": self.t}
         for i, m in enumerate(FITTED_METRICS):
@@ -114,7 +114,7 @@ class FitResult:
             cols[f"start_{m}"] = self.start_curves[i]
             if nonsticky is not None:
                 cols[f"nonsticky_{m}"] = nonsticky[i]
-        with atomic_output(Path(path), "w") as fh:
+        with atomic_open(Path(path), "w") as fh:
             fh.write(",".join(cols) + "\n")
             for row in zip(*cols.values()):
                 fh.write(",".join(f"{float(v):.9g}" for v in row) + "\n")

@@ -14,11 +14,11 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
-from jaxlips.mesh import LipMesh, mouth_mesh
+from jaxlips.lips.mesh import LipMesh, mouth_mesh
 from jaxlips.render import Camera, natural_box, render_frames, write_video
-from jaxlips.scene import simulate
+from jaxlips.lips.scene import simulate
 
-from .objective import OPENING_RISE, fit_scene
+from .problem import OPENING_RISE, fit_scene
 from .target import Target
 
 __all__ = ["SyntheticVideo", "synthetic_video", "TRUE_PARAMETERS"]

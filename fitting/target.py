@@ -6,9 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from analysis.segment import CANONICAL_WIDTH
+from analysis import CANONICAL_WIDTH
 
-from ._errors import FitError
+from .errors import FitError
 
 __all__ = ["Target", "FITTED_METRICS"]
 

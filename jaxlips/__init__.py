@@ -3,10 +3,23 @@
 Units are SI throughout: metres, kilograms, seconds, pascals (so forces in newtons, densities in
 kg/m³, damping in 1/s). Node order of hexahedra is VTK_HEXAHEDRON.
 
-Public API:
-- :mod:`jaxlips.tled`: the TLED solver (``make_model``, ``simulate``, ``internal_force``, …).
-- :mod:`jaxlips.materials`: the neo-Hookean law. :mod:`jaxlips.loads`: NiftySim load curves.
-- :mod:`jaxlips.io`: NiftySim XML models.
+The lip pipeline, mesh → scene → simulate → metrics::
+
+    import jaxlips
+    mesh = jaxlips.mouth_mesh("coarse")                        # the procedural mouth (LipMesh)
+    scene = jaxlips.make_scene(mesh, glue_strength=0.08, evaporation_rate=50.0)
+    traj = jaxlips.simulate(scene, duration=0.5)               # one state per frame at scene.fps
+    outline = jaxlips.MouthOutline.of(scene.mesh)
+    m = jaxlips.profile_metrics(outline, traj.positions()[-1], traj.damage[-1])   # area, width, ...
+    frames = jaxlips.render_frames(scene.mesh, *traj.with_rest()[:2])             # BGR images
+
+Presets: ``scenario_scene("single", mesh)``. Parameters: :class:`LipParameters`
+(``scene.with_parameters(glue_strength=0.1)``). NiftySim models: ``read_niftysim(path)``,
+``make_model(...)``, ``simulate_model(model)``. Packages: :mod:`jaxlips.fem` (TLED),
+:mod:`jaxlips.lips` (the lips), :mod:`jaxlips.render`, :mod:`jaxlips.io`, :mod:`jaxlips.cli`.
+
+Everything but the errors is imported on first use (PEP 562), so that ``import jaxlips`` and
+``jaxlips --help`` do not import jax, OpenCV or matplotlib.
 
 Importing jaxlips turns off one XLA CPU fusion (``--xla_cpu_experimental_ynn_fusion_type=-reduce``)
 unless ``XLA_FLAGS`` already sets that option: in jax 0.10 the YNNPACK reduce fusion returns wrong
@@ -24,24 +37,53 @@ if "xla_cpu_experimental_ynn_fusion_type" not in _os.environ.get("XLA_FLAGS", ""
 from .errors import JaxlipsError as JaxlipsError  # noqa: E402
 from .errors import MeshError as MeshError  # noqa: E402
 from .errors import ModelFileError as ModelFileError  # noqa: E402
+from .errors import OutputError as OutputError  # noqa: E402
 from .errors import SimulationError as SimulationError  # noqa: E402
 from .errors import UnstableTimeStepError as UnstableTimeStepError  # noqa: E402
-
-# The solver's names are imported on first use (PEP 562), so that ``jaxlips --help`` and the
-# subcommands' parsers do not import jax (seconds); ``from jaxlips import simulate`` works as before.
 from .lazy_exports import lazy_exports  # noqa: E402
 
 _LAZY = {
-    "LoadShape": "loads",
-    "NeoHookean": "materials",
-    "BoundaryConditions": "tled",
-    "TLEDModel": "tled",
-    "Trajectory": "tled",
-    "critical_time_step": "tled",
-    "internal_force": "tled",
-    "lumped_mass": "tled",
-    "make_model": "tled",
-    "simulate": "tled",
+    # mesh
+    "LipMesh": "lips.mesh",
+    "mouth_mesh": "lips.mesh",
+    # scene
+    "Scene": "lips.scene",
+    "make_scene": "lips.scene",
+    "LipParameters": "lips.parameters",
+    "Scenario": "lips.presets",
+    "SCENARIOS": "lips.presets",
+    "scenario_scene": "lips.presets",
+    "stable_time_step": "lips.timestep",
+    "frame_time_step": "lips.timestep",
+    # simulate
+    "SceneTrajectory": "lips.simulate",
+    "simulate": "lips.simulate",
+    "open_segments": "lips.openings",
+    "count_openings": "lips.openings",
+    # render and metrics
+    "Camera": "render.camera",
+    "natural_box": "render.camera",
+    "render_frame": "render.painter",
+    "render_frames": "render.painter",
+    "MouthOutline": "render.outline",
+    "PROFILE_METRICS": "render.profile",
+    "profile_metrics": "render.profile",
+    "raster_mask": "render.raster",
+    "raster_metrics": "render.raster",
+    "write_video": "io.video",
+    # NiftySim models (TLED)
+    "TLEDModel": "fem.model",
+    "BoundaryConditions": "fem.model",
+    "make_model": "fem.model",
+    "critical_time_step": "fem.model",
+    "internal_force": "fem.kernels",
+    "lumped_mass": "fem.kernels",
+    "strain_energy": "fem.kernels",
+    "Trajectory": "fem.dynamics",
+    "simulate_model": "fem.dynamics",
+    "NeoHookean": "fem.materials",
+    "LoadShape": "fem.loads",
+    "read_niftysim": "io.niftysim",
 }
 
 

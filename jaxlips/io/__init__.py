@@ -1,6 +1,6 @@
 """Reading and writing model files (imported on first use: reading a model imports jax)."""
 
-from ..lazy_exports import lazy_exports
+from jaxlips.lazy_exports import lazy_exports
 
 _LAZY = {"NiftySimModel": "niftysim", "read_niftysim": "niftysim", "write_displacements": "niftysim"}
 

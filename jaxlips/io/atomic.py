@@ -14,9 +14,9 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-from ..errors import OutputError
+from jaxlips.errors import OutputError
 
-__all__ = ["atomic_path", "check_writable", "file_mode"]
+__all__ = ["atomic_path", "atomic_open", "check_writable", "file_mode"]
 
 
 def file_mode() -> int:
@@ -26,15 +26,23 @@ def file_mode() -> int:
     return 0o666 & ~mask
 
 
-def check_writable(path: str | os.PathLike, *, folder: bool = False) -> Path:
+def check_writable(path: str | os.PathLike, *, folder: bool = False, formats: tuple[str, ...] | None = None) -> Path:
     """Check, before any work, that ``path`` (a file, or a folder when ``folder``) can be written:
     a probe file is made and removed in the nearest folder that exists on the way to it. Nothing is
     created: missing folders are made when the output is written.
 
+    ``formats``: the file types allowed, by suffix without the dot (``("png", "pdf", "svg")``;
+    ``jpeg`` counts as ``jpg``).
+
     Raises:
-        OutputError: the location cannot be written (one line naming ``path``).
+        OutputError: the location cannot be written, or its type is not one of ``formats`` (one line
+            naming ``path``).
     """
     path = Path(path)
+    if formats is not None:
+        ext = path.suffix.lower().lstrip(".").replace("jpeg", "jpg")
+        if ext not in formats:
+            raise OutputError(f"{path}: unsupported image type {path.suffix or '(none)'}; use {', '.join(formats)}")
     if folder and path.exists() and not path.is_dir():
         raise OutputError(f"cannot write into {path}: it exists and is not a folder")
     if not folder and path.is_dir():
@@ -79,3 +87,15 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
     finally:
         if tmp is not None and tmp.exists():
             tmp.unlink()
+
+
+@contextlib.contextmanager
+def atomic_open(path: str | os.PathLike, mode: str = "w") -> Iterator:
+    """:func:`atomic_path` with the temporary file opened: ``mode`` ``"w"`` (text, UTF-8, ``newline=""``)
+    or ``"wb"``. The file appears at ``path`` whole when the block ends without error, else not at all."""
+    if mode not in ("w", "wb"):
+        raise ValueError(f"mode must be 'w' or 'wb', got {mode!r}")
+    with atomic_path(path) as tmp:
+        kw = {} if mode == "wb" else {"encoding": "utf-8", "newline": ""}
+        with open(tmp, mode, **kw) as fh:
+            yield fh

@@ -14,8 +14,11 @@ from pathlib import Path
 import meshio
 import numpy as np
 
-from ..loads import LoadShape
-from ..mesh import TISSUE, LipMesh, boundary_faces
+from jaxlips.io.atomic import atomic_path
+from jaxlips.lips.constants import TISSUE_MATERIAL
+
+from jaxlips.fem.loads import LoadShape
+from jaxlips.lips.mesh import TISSUE, LipMesh, boundary_faces
 
 __all__ = [
     "DispConstraint",
@@ -29,22 +32,15 @@ __all__ = [
 ]
 
 #: Soft tissue of the paper's Table 1: neo-Hookean μ (Pa), K (Pa), ρ (kg/m³).
-TISSUE_MU, TISSUE_BULK, TISSUE_DENSITY = 800.0, 7000.0, 1050.0
+TISSUE_MU, TISSUE_BULK, TISSUE_DENSITY = TISSUE_MATERIAL.mu, TISSUE_MATERIAL.bulk, TISSUE_MATERIAL.density
 
 
 def _atomic(path: str | os.PathLike, write: Callable[[Path], None]) -> Path:
-    """Call ``write(tmp)`` on a temporary path beside ``path`` (same suffix), then rename it."""
-    path = Path(path)
-    if not path.parent.is_dir():
-        raise FileNotFoundError(f"cannot write {path}: folder {path.parent} does not exist")
-    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}{path.suffix}")
-    try:
+    """Call ``write(tmp)`` on a temporary path beside ``path`` (same suffix), renamed at the end
+    (:func:`jaxlips.io.atomic.atomic_path`)."""
+    with atomic_path(path) as tmp:
         write(tmp)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
+    return Path(path)
 
 
 def _per(arr, n: int, what: str, name: str) -> np.ndarray:
@@ -349,7 +345,7 @@ def mouth_to_niftysim(
 
     Returns:
         (N,) new id of each mesh node in the file, −1 for a node used only by saliva elements (none for
-        meshes from :func:`~jaxlips.mesh.mouth_mesh`, where the map is the identity).
+        meshes from :func:`~jaxlips.lips.mesh.mouth_mesh`, where the map is the identity).
     """
     keep = np.flatnonzero(np.asarray(mesh.region) == TISSUE)
     elements = np.asarray(mesh.elements)[keep]

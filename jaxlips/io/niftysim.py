@@ -19,10 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ModelFileError
-from .atomic import atomic_path
-from ..loads import LoadShape
-from ..tled import BoundaryConditions, TLEDModel, make_model
+from jaxlips.errors import ModelFileError
+from jaxlips.io.atomic import atomic_path
+from jaxlips.fem.loads import LoadShape
+from jaxlips.fem.model import BoundaryConditions, TLEDModel, make_model
 
 __all__ = ["NiftySimModel", "read_niftysim", "write_displacements"]
 
@@ -50,7 +50,7 @@ class NiftySimModel:
         return int(self.total_time / self.dt + 0.5) + 1
 
     def to_tled(self, dtype=np.float64, **kwargs) -> TLEDModel:
-        """Build the :class:`~jaxlips.tled.TLEDModel` (keyword arguments go to ``make_model``)."""
+        """Build the :class:`~jaxlips.fem.model.TLEDModel` (keyword arguments go to ``make_model``)."""
         return make_model(
             self.nodes,
             self.elements,

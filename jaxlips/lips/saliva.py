@@ -6,7 +6,7 @@ joining the lips. Each element e breaks under tension across the layer:
 * stretch across the layer ``λ = ‖F N‖`` (F the element's deformation gradient at its centre, N the
   unit reference normal of the layer, lower → upper lip);
 * threshold ``λ_c = 1 + (λ_max − 1) · g_e · s(M_e(t))`` with g_e the element's glue strength and s
-  the stickiness at its moisture (:mod:`jaxlips.moisture`);
+  the stickiness at its moisture (:mod:`jaxlips.lips.moisture`);
 * damage d_e ∈ [0, 1], irreversible, scales the element's elastic **and** hourglass forces by
   (1 − d_e); the element and its mass stay (the topology is static under ``jit``).
 
@@ -26,25 +26,9 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike
 
-__all__ = [
-    "SALIVA_MU",
-    "SALIVA_BULK",
-    "SALIVA_DENSITY",
-    "DEFAULT_TAU",
-    "layer_stretch",
-    "break_threshold",
-    "damage_update",
-    "uniform_glue",
-    "central_patch_glue",
-    "glue_field",
-]
+from jaxlips.lips.constants import GLUE_STRENGTH, PATCH_GLUE_STRENGTH, PATCH_WIDTH
 
-SALIVA_MU = 7700.0
-SALIVA_BULK = 191000.0
-SALIVA_DENSITY = 1050.0
-
-#: Default damage temperature τ (stretch units), chosen for gradient accuracy. See :mod:`jaxlips.scene`.
-DEFAULT_TAU = 0.03
+__all__ = ["layer_stretch", "break_threshold", "damage_update", "central_patch", "glue_pattern"]
 
 
 def layer_stretch(f_def: Array, normal: Array) -> Array:
@@ -84,37 +68,33 @@ def damage_update(damage: Array, stretch: Array, threshold: Array, tau: ArrayLik
 # ---- glue fields (per saliva element, in the order of ``LipMesh.saliva_elements``)
 
 
-def uniform_glue(mesh, strength: float = 0.08) -> np.ndarray:
-    """Uniform glue g on every saliva element (the paper's single opening: 0.08)."""
-    return np.full(len(mesh.saliva_elements), float(strength))
-
-
-def central_patch_glue(mesh, patch: float = 0.18, base: float = 0.08, patch_width: float = 4e-3) -> np.ndarray:
-    """Glue ``base`` everywhere and ``patch`` on the central elements (the paper's double opening:
-    0.18 on a central element). The patch is every saliva element whose centre is within
-    ``patch_width/2`` (m) of the mouth's mid-line; at least the central column(s) are always included.
-    """
+def central_patch(mesh, patch_width: float = PATCH_WIDTH) -> np.ndarray:
+    """(S,) bool: the saliva elements whose centre is within ``patch_width/2`` (m) of the mouth's
+    mid-line (the paper's double opening glues them harder); at least the central column(s)."""
     x = np.asarray(mesh.saliva_position) * mesh.mouth_width / 2
     inside = np.abs(x) <= patch_width / 2
     if not inside.any():
         inside = np.isclose(np.abs(x), np.abs(x).min())
-    return np.where(inside, float(patch), float(base))
+    return inside
 
 
-def glue_field(mesh, glue) -> np.ndarray:
-    """A per-saliva-element glue array from a number (uniform), ``"uniform"``, ``"central"`` or an array."""
+def glue_pattern(mesh, pattern="uniform", *, patch_ratio: float = PATCH_GLUE_STRENGTH / GLUE_STRENGTH,
+                 patch_width: float = PATCH_WIDTH) -> np.ndarray:
+    """The glue field relative to the glue strength, (S,): ``"uniform"`` (1 everywhere),
+    ``"central"`` (1, and ``patch_ratio`` on :func:`central_patch`: the paper's 0.18/0.08) or an
+    (S,) array of non-negative factors. The scene's glue is ``glue_strength · glue_pattern``."""
     n = len(mesh.saliva_elements)
-    if isinstance(glue, str):
-        if glue == "uniform":
-            return uniform_glue(mesh)
-        if glue == "central":
-            return central_patch_glue(mesh)
-        raise ValueError(f"glue must be a number, 'uniform', 'central' or an ({n},) array, got {glue!r}")
-    arr = np.asarray(glue, dtype=np.float64)
+    if isinstance(pattern, str):
+        if pattern == "uniform":
+            return np.ones(n)
+        if pattern == "central":
+            return np.where(central_patch(mesh, patch_width), float(patch_ratio), 1.0)
+        raise ValueError(f"glue pattern must be 'uniform', 'central' or an ({n},) array, got {pattern!r}")
+    arr = np.asarray(pattern, dtype=np.float64)
     if arr.ndim == 0:
         arr = np.full(n, float(arr))
     if arr.shape != (n,):
-        raise ValueError(f"glue array must have shape ({n},) (one value per saliva element), got {arr.shape}")
+        raise ValueError(f"glue pattern must have shape ({n},) (one value per saliva element), got {arr.shape}")
     if not np.all(np.isfinite(arr)) or np.any(arr < 0):
-        raise ValueError("glue strengths must be finite and non-negative")
+        raise ValueError("glue pattern values must be finite and non-negative")
     return arr

@@ -1,28 +1,16 @@
-"""Registration of every ``jaxlips`` subcommand (each defined next to the code it runs)."""
+"""Help text shared by the subcommands: plain text for ``--help`` and one box syntax everywhere."""
 
 from __future__ import annotations
 
 import argparse
-import importlib
-import importlib.util
 import re
 
-__all__ = ["register_all", "plain_text", "BOX_METAVAR"]
+__all__ = ["plain_text", "tidy", "BOX_METAVAR"]
 
 #: how every subcommand that takes a mouth box writes its argument
 BOX_METAVAR = "auto|x,y,w,h"
 
 _ROLE = re.compile(r":[a-z]+(?::[a-z]+)?:`~?([^`<]*?)(?:\s*<[^`>]*>)?`")
-
-# (module, function) pairs; each function adds one subcommand to the subparsers object.
-_COMMANDS = (
-    ("jaxlips.io.niftysim_command", "add_parser"),  # jaxlips niftysim
-    ("analysis.cli", "add_parser"),  # jaxlips extract
-    ("jaxlips.scenarios", "add_parser"),  # jaxlips simulate
-    ("fitting.cli", "add_parser"),  # jaxlips fit
-    ("jaxlips.demo", "add_parser"),  # jaxlips demo
-)
-
 
 def plain_text(text: str | None) -> str | None:
     """``text`` with reStructuredText markup (double and single back-quotes, roles such as
@@ -34,7 +22,7 @@ def plain_text(text: str | None) -> str | None:
     return re.sub(r"(?<![\w`])`([^`\n]+)`(?![\w`])", r"\1", text)
 
 
-def _tidy(parser: argparse.ArgumentParser) -> None:
+def tidy(parser: argparse.ArgumentParser) -> None:
     """Plain-text help and one box syntax for a subcommand's parser, whoever wrote it."""
     parser.description = plain_text(parser.description)
     parser.epilog = plain_text(parser.epilog)
@@ -43,16 +31,3 @@ def _tidy(parser: argparse.ArgumentParser) -> None:
             action.help = plain_text(action.help)
         if "--box" in action.option_strings:
             action.metavar = BOX_METAVAR
-
-
-def register_all(sub: argparse._SubParsersAction) -> None:
-    for module, func in _COMMANDS:
-        try:
-            found = importlib.util.find_spec(module) is not None
-        except ModuleNotFoundError:  # its package is not written yet
-            found = False
-        if not found:
-            continue
-        parser = getattr(importlib.import_module(module), func)(sub)
-        if isinstance(parser, argparse.ArgumentParser):
-            _tidy(parser)

@@ -1,8 +1,11 @@
-"""The ``jaxlips`` command line: one console script with subcommands.
+"""The ``jaxlips`` command line: one console script with subcommands, one module each.
 
-Each subcommand lives with the package that implements it and registers itself through an
-``add_parser(subparsers)`` function that sets ``func`` on its parser; ``main`` turns the errors a
-user can act on into a one-line message and a non-zero exit status, with no traceback.
+:data:`COMMANDS` is the static table of subcommands: each module's ``add_parser(subparsers)`` adds
+its parser and sets ``func`` on it. Only the command line imports all three packages (``jaxlips``,
+``analysis``, ``fitting``), and each subcommand imports the heavy parts (jax, OpenCV, matplotlib)
+only when it runs, so ``--help`` is fast. :func:`main` turns the errors a user can act on
+(:class:`~jaxlips.errors.JaxlipsError`, the one error root, and ``OSError``) into a one-line
+message and exit status 2, with no traceback.
 """
 
 from __future__ import annotations
@@ -12,20 +15,14 @@ import os
 import sys
 from collections.abc import Sequence
 
-__all__ = ["main"]
+from jaxlips.cli import demo, extract, fit, niftysim, simulate
+from jaxlips.cli.help_text import tidy
+from jaxlips.errors import JaxlipsError
 
+__all__ = ["main", "build_parser", "COMMANDS"]
 
-def _user_errors() -> tuple[type[BaseException], ...]:
-    from .errors import JaxlipsError
-
-    errors: list[type[BaseException]] = [JaxlipsError, OSError]
-    try:
-        from analysis import AnalysisError
-
-        errors.append(AnalysisError)
-    except ImportError:  # pragma: no cover - analysis is part of the same distribution
-        pass
-    return tuple(errors)
+#: The subcommands, in the order ``jaxlips --help`` lists them.
+COMMANDS = (niftysim, extract, simulate, fit, demo)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -34,9 +31,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Differentiable sticky-lip simulation, video mouth-opening analysis and fitting.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    from .commands import register_all
-
-    register_all(sub)
+    for module in COMMANDS:
+        tidy(module.add_parser(sub))
     return parser
 
 
@@ -61,7 +57,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except _user_errors() as exc:
+    except (JaxlipsError, OSError) as exc:
         print(f"jaxlips {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

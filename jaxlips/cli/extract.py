@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ._errors import AnalysisError
+from analysis.errors import AnalysisError
 
 __all__ = ["add_parser", "run_extract"]
 
@@ -51,7 +51,7 @@ examples:
 
 
 def _box_arg(text: str):
-    from .roi import parse_box
+    from analysis import parse_box
 
     try:
         return parse_box(text)
@@ -85,7 +85,7 @@ def _work_width_arg(text: str):
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Add the ``extract`` subcommand to an argparse ``subparsers`` object."""
-    from .segment import CANONICAL_WIDTH, MIN_AREA
+    from analysis.segment import CANONICAL_WIDTH, MIN_AREA
 
     p = subparsers.add_parser(
         "extract",
@@ -177,26 +177,17 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
 def run_extract(args: argparse.Namespace) -> int:
     """Run ``extract`` for parsed ``args``; returns the exit status (AnalysisError on bad input)."""
-    from .curves import write_csv, write_json
-    from .outfile import check_writable
-    from .pipeline import extract
-    from .plots import ContactSheet, plot_curves
-    from .progress import NoProgress, TextProgress
-    from .video import decode_shortfall, probe
+    from analysis import ContactSheet, extract, plot_curves, write_csv, write_json
+    from jaxlips.io.atomic import check_writable
+    from analysis.progress import NoProgress, TextProgress
+    from analysis.video import decode_shortfall, probe
 
     outputs = [o for o in (args.out, args.plot, args.overlay, args.json) if o]
     if len(set(outputs)) != len(outputs):
         raise AnalysisError("two outputs name the same file")
+    formats = {args.plot: ("png", "pdf", "svg"), args.overlay: ("png", "jpg")}
     for o in outputs:
-        check_writable(o)
-    if args.plot:
-        from .plots import _format
-
-        _format(args.plot, ("png", "pdf", "svg"))
-    if args.overlay:
-        from .plots import _format
-
-        _format(args.overlay, ("png", "jpg"))
+        check_writable(o, formats=formats.get(o))
 
     info = probe(args.video)
     show = args.progress if args.progress is not None else sys.stderr.isatty()

@@ -38,7 +38,7 @@ __all__ = [
     "DEFAULT_RISE",
 ]
 
-#: Default gain (m/s²): nonsticky opens to ~0.25 of the mouth width by 0.3 s (see :mod:`jaxlips.scene`).
+#: Default gain (m/s²): nonsticky opens to ~0.25 of the mouth width by 0.3 s (see :mod:`jaxlips.lips.scene`).
 DEFAULT_MUSCLE_GAIN = 80.0
 DEFAULT_ONSET = 0.0
 DEFAULT_RISE = 0.25
@@ -113,7 +113,7 @@ def muscle_weights(nodes: np.ndarray, muscle: Muscle, edge: float = 0.2) -> np.n
 
 
 def default_muscle_geometry(mesh) -> list[Muscle]:
-    """Levator labii superioris and depressor labii inferioris pairs for a :class:`~jaxlips.mesh.LipMesh`.
+    """Levator labii superioris and depressor labii inferioris pairs for a :class:`~jaxlips.lips.mesh.LipMesh`.
 
     Each is a cylinder of radius 14 mm whose axis runs along y at x = ±8 mm, z = 0.75·depth, from the
     inner lip face (insertion, y = ±t/2) outward to 16 mm from the mouth line (origin): the cylinder

@@ -70,7 +70,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def _parse_start(text: str) -> dict[str, float]:
-    from ._errors import FitError
+    from fitting import FitError
 
     out = {}
     for item in filter(None, (s.strip() for s in text.split(","))):
@@ -92,16 +92,10 @@ def run_fit(args: argparse.Namespace) -> int:
     if args.dtype == "float64":
         jax.config.update("jax_enable_x64", True)
     from analysis import extract, read_csv
-    from jaxlips.mesh import mouth_mesh
-    from jaxlips.render import Camera, natural_box, render_frames, write_video
-    from jaxlips.scene import simulate
-
-    from ._errors import FitError
-    from .fit import fit
-    from .objective import OPENING_RISE, fit_scene, make_problem
-    from .plots import plot_fit
-    from .synthetic import TRUE_PARAMETERS, synthetic_video
-    from .target import Target
+    from fitting import FitError, Target, fit, fit_scene, make_problem
+    from fitting.problem import OPENING_RISE
+    from fitting.synthetic import synthetic_video
+    from jaxlips.lips.mesh import mouth_mesh
 
     if args.out is not None:
         if args.out.exists() and not args.out.is_dir():
@@ -150,7 +144,7 @@ def run_fit(args: argparse.Namespace) -> int:
     if args.window_start or args.duration is not None:
         target = target.window(args.window_start, args.duration)
     scene = fit_scene(args.scenario, mesh, fps=fps, dtype=dtype, rise=rise, dt_max=args.dt_max)
-    problem = make_problem(scene, mesh, target, names)
+    problem = make_problem(scene, target, names)
     print(f"fitting {', '.join(names)} on {len(target.t)} frames ({mesh.num_elements} elements, {fps:g} fps)",
           file=sys.stderr)
     tol = dict(rtol=args.tolerance, atol=args.tolerance)
@@ -163,7 +157,7 @@ def run_fit(args: argparse.Namespace) -> int:
         ns_names = tuple(n for n in names if n in ("onset", "muscle_gain")) or ("muscle_gain",)
         print("comparison: the best non-sticky fit (" + ", ".join(ns_names) + ")", file=sys.stderr)
         ns_start = {n: result.values[n] for n in ns_names if n in result.values}
-        ns = fit(make_problem(ns_scene, mesh, target, ns_names), ns_start or None,
+        ns = fit(make_problem(ns_scene, target, ns_names), ns_start or None,
                  max_steps=min(args.max_steps, NONSTICKY_MAX_STEPS), progress=True, search=False, **tol)
         nonsticky_curves = ns.fitted
         l2s, l2n = result.l2(), ns.l2()
@@ -203,11 +197,11 @@ def _write_outputs(args, result, problem, mesh, fps, nonsticky_curves) -> None:
 
     import numpy as np
 
-    from jaxlips.render import render_frames, write_video
-    from jaxlips.scene import simulate
-
-    from .objective import scene_at, to_theta
-    from .plots import plot_fit
+    from fitting import fitted_scene, unknowns
+    from fitting.plots import plot_fit
+    from jaxlips.io.video import write_video
+    from jaxlips.lips.simulate import simulate
+    from jaxlips.render.painter import render_frames
 
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -215,10 +209,8 @@ def _write_outputs(args, result, problem, mesh, fps, nonsticky_curves) -> None:
     try:
         names = ["params.json", "curves.csv", "fit.png"]
         if args.video:
-            fitted_scene = scene_at(problem, to_theta(problem, result.values))
-            traj = simulate(fitted_scene, n_frames=problem.n_frames)
-            pos = np.concatenate([np.asarray(traj.nodes)[None], np.asarray(traj.nodes)[None] + np.asarray(traj.u)])
-            dam = np.concatenate([np.asarray(fitted_scene.initial_damage)[None], np.asarray(traj.damage)])
+            traj = simulate(fitted_scene(problem, unknowns(problem, result.values)), n_frames=problem.n_frames)
+            pos, dam, _ = traj.with_rest()
             write_video(tmp / "fitted.mp4", render_frames(mesh, pos, dam), fps)
             names.append("fitted.mp4")
         result.write_csv(tmp / "curves.csv", nonsticky=nonsticky_curves)

@@ -44,7 +44,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def _reference(u: np.ndarray, ref_path: Path) -> np.ndarray:
-    from ..errors import ModelFileError
+    from jaxlips.errors import ModelFileError
 
     try:
         ref = np.loadtxt(ref_path, comments="#", ndmin=2)
@@ -81,15 +81,15 @@ def agreement_line(u: np.ndarray, ref_path: Path, tolerance: float = AGREEMENT) 
 def run_niftysim(args: argparse.Namespace) -> int:
     import jax
 
-    from .atomic import check_writable
+    from jaxlips.io.atomic import check_writable
 
     if args.out is not None:  # before the run
         check_writable(args.out)
 
     if args.dtype == "float64":
         jax.config.update("jax_enable_x64", True)
-    from ..tled import simulate
-    from .niftysim import read_niftysim, write_displacements
+    from jaxlips.fem.dynamics import simulate_model as simulate
+    from jaxlips.io.niftysim import read_niftysim, write_displacements
 
     model_file = read_niftysim(args.model)
     model = model_file.to_tled(dtype=np.dtype(args.dtype), assembly=args.assembly)

@@ -14,8 +14,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .errors import JaxlipsError
-from .shared_data import shared_path
+from jaxlips.errors import JaxlipsError
+from jaxlips.shared_data import shared_path
 
 __all__ = ["add_parser", "run_demo"]
 
@@ -46,13 +46,13 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 def run_demo(args: argparse.Namespace) -> int:
     if args.niftysim is None:
-        from fitting.cli import add_parser as add_fit
+        from jaxlips.cli.fit import add_parser as add_fit
 
         parser = argparse.ArgumentParser(prog="jaxlips")
         add_fit(parser.add_subparsers(dest="command"))
         fit_args = parser.parse_args(["fit", "--out", str(args.out)])
         return fit_args.func(fit_args)
-    from .io.niftysim_command import run_niftysim
+    from jaxlips.cli.niftysim import run_niftysim
 
     ref = shared_path("reference", "niftysim")
     model = ref / "models" / f"{args.niftysim}.xml"

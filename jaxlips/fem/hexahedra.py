@@ -7,7 +7,7 @@ Everything here follows ``shared/docs/TLED.md`` (NiftySim's CPU path): the shape
 the element centre D = G J⁻ᵀ, the exact trilinear volume V (2×2×2 Gauss integration of det J), and
 the hourglass base vectors γ = Γ − D (Xᵀ Γ) with the geometric part of the hourglass stiffness
 κ V a / 8, a = Σ D². Arrays are laid out element-last, ``(…, E)``, so that the per-element kernels in
-:mod:`jaxlips.tled` vectorise over elements.
+:mod:`jaxlips.fem.kernels` vectorise over elements.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import MeshError
+from jaxlips.errors import MeshError
 
 __all__ = ["XI", "HexGeometry", "hex_geometry", "element_jacobian_dets", "smallest_edge"]
 

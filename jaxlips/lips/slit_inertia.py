@@ -35,7 +35,7 @@ Why this and not the other two (measured on this 2-core CPU, see ``benchmarks/be
 * (a) selective mass scaling of the layer's stretch mode — this module. The pairs' stretch modes no
   longer limit the step (power iteration, intact layer: coarse 7.7e-5 → 2.8e-4 s, medium 5.0e-5 →
   1.8e-4 s, paper 3.9e-5 → 1.4e-4 s); what limits it then is the saliva's hourglass control of its
-  in-plane mode, which is part of the reference's physics and kept (see :mod:`jaxlips.scene`). The
+  in-plane mode, which is part of the reference's physics and kept (see :mod:`jaxlips.lips.scene`). The
   per-step cost grows by a gather and a scatter of the pairs; 1 s of ``single`` at paper resolution
   runs 10.1× faster than the reference (``benchmarks/bench_timestep.py``). With the hard switch every
   column breaks in the reference's frame or one apart, in the same order (tests/test_timestep.py). The
@@ -52,7 +52,7 @@ Why this and not the other two (measured on this 2-core CPU, see ``benchmarks/be
   a spring k_p between the same two nodes, with the same lumped masses, so it sets the same step;
   it only helps with a softer law (other physics) or with the inertia of (a) anyway.
 
-Pairs are found from the mesh (:meth:`~jaxlips.mesh.LipMesh.slit_pairs`); the mass matrix is applied
+Pairs are found from the mesh (:meth:`~jaxlips.lips.mesh.LipMesh.slit_pairs`); the mass matrix is applied
 and inverted by :func:`apply_mass` / :func:`solve_mass` (power iteration, tests).
 """
 

@@ -214,6 +214,29 @@ class LipMesh:
                 value.setflags(write=False)
 
     # ---- sizes
+    def fingerprint(self) -> str:
+        """A digest of the geometry (nodes, elements, regions, bodies, fixed nodes and the saliva
+        layer): equal meshes have equal fingerprints. Computed once."""
+        cached = self.__dict__.get("_fingerprint")
+        if cached is None:
+            import hashlib
+
+            h = hashlib.sha1()
+            for a in (self.nodes, self.elements, self.region, self.body, self.fixed_nodes, self.saliva_elements,
+                      self.upper_contour, self.lower_contour):
+                h.update(np.ascontiguousarray(a).tobytes())
+            cached = h.hexdigest()
+            object.__setattr__(self, "_fingerprint", cached)
+        return cached
+
+    def __eq__(self, other) -> bool:
+        """Equal geometry (see :meth:`fingerprint`): a scene carries its mesh as a static field, and
+        two scenes built on equal meshes share compiled code."""
+        return isinstance(other, LipMesh) and (other is self or other.fingerprint() == self.fingerprint())
+
+    def __hash__(self) -> int:
+        return hash(self.fingerprint())
+
     @property
     def num_nodes(self) -> int:
         return int(self.nodes.shape[0])
@@ -284,7 +307,7 @@ class LipMesh:
 
     def summary(self) -> str:
         """A few lines describing the mesh."""
-        from .hexahedra import smallest_edge
+        from jaxlips.fem.hexahedra import smallest_edge
 
         nx, ny, nz = self.grid_shape
         n_s = len(self.saliva_elements)

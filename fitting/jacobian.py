@@ -1,0 +1,72 @@
+"""The residuals' forward-mode Jacobian, streamed: memory flat in the number of time steps.
+
+:func:`residual_function` wraps :func:`~fitting.problem.residuals` in a ``jax.custom_jvp`` whose
+rule builds the whole Jacobian by forward-mode ``jvp`` along each unknown in turn, so that
+``jax.linearize`` (optimistix's ``jac="fwd"``) stores only the small (3T × P) Jacobian rather than
+every linearisation point of the time loop. The P tangents go through the simulation batched
+(``vmap``): measured faster than one after the other on every mouth mesh
+(``benchmarks/bench_fit.py --tangents``: coarse mouth vmap over 4 tangents 6.2× a forward run,
+paper mouth over 3 tangents 4.57× against 26.7× with ``lax.map``). A single tangent is a plain JVP.
+The unknowns are a pytree (:class:`~jaxlips.lips.parameters.LipParameters`); the Jacobian's columns
+follow its flattening (:func:`jax.flatten_util.ravel_pytree`), the order of ``problem.names``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+from jax.flatten_util import ravel_pytree
+from jaxtyping import Array
+
+from jaxlips.lips.parameters import LipParameters
+
+from .problem import FitProblem, residuals
+
+__all__ = ["residual_function", "jacobian", "residuals_and_jacobian"]
+
+
+def residuals_and_jacobian(problem: FitProblem, y: LipParameters) -> tuple[Array, Array]:
+    """Residuals (3T,) and their Jacobian (3T, P) w.r.t. the flattened unknowns, by forward mode."""
+    flat, unravel = ravel_pytree(y)
+    basis = jnp.eye(flat.shape[0], dtype=flat.dtype)
+    push = lambda v: jax.jvp(lambda f: residuals(unravel(f), problem), (flat,), (v,))  # noqa: E731
+    if flat.shape[0] == 1:
+        # one tangent: a plain JVP. vmap over a batch of one is 7x slower on XLA CPU (coarse mouth,
+        # float32, 30 frames: 17.5 s against 2.4 s for the plain JVP and 1.0 s for the residuals alone)
+        ys, jac_t = push(basis[0])
+        return ys, jac_t[:, None]
+    ys, jac_t = jax.vmap(push)(basis)
+    return ys[0], jac_t.T
+
+
+def jacobian(problem: FitProblem, y: LipParameters) -> Array:
+    """(3T, P) Jacobian of the residuals w.r.t. the unknowns, by forward mode."""
+    return residuals_and_jacobian(problem, y)[1]
+
+
+def residual_function(
+    *, on_residual: Callable[[], None] | None = None, on_jacobian: Callable[[], None] | None = None
+) -> Callable[[LipParameters, FitProblem], Array]:
+    """``fn(y, problem) -> residuals`` for optimistix, with the streaming forward-mode Jacobian.
+
+    ``on_residual`` / ``on_jacobian`` are called (on the host) each time a residual vector or a
+    Jacobian is evaluated, to count simulations. Only the unknowns are differentiated.
+    """
+
+    @jax.custom_jvp
+    def fn(y, problem):
+        if on_residual is not None:
+            jax.debug.callback(on_residual)
+        return residuals(y, problem)
+
+    @fn.defjvp
+    def fn_jvp(primals, tangents):
+        y, problem = primals
+        if on_jacobian is not None:
+            jax.debug.callback(on_jacobian)
+        ys, jac = residuals_and_jacobian(problem, y)
+        return ys, jac @ ravel_pytree(tangents[0])[0]
+
+    return fn

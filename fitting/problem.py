@@ -1,0 +1,212 @@
+"""The fit's problem: simulated soft metric curves minus a video's curves, on the video's times.
+
+The unknowns are a :class:`~jaxlips.lips.parameters.LipParameters` pytree with the fitted fields set,
+in the unconstrained space of :meth:`~jaxlips.lips.parameters.LipParameters.unconstrained` (log of
+the positive parameters: glue strength, evaporation rate, muscle gain; the onset time as itself).
+:func:`residuals` maps them back (``constrained``) and onto the scene
+(:meth:`~jaxlips.lips.scene.Scene.with_parameters`), under the same names all the way. Nuisance
+parameters, and why:
+
+* ``onset`` (s) — when the muscles start pulling, relative to the first video frame. A video does not
+  start at the instant the mouth starts to open, and without a time shift no parameter of the
+  saliva can match the curves' timing.
+* ``muscle_gain`` — the muscles' strength (m/s², force per unit nodal mass). A real mouth opens wider
+  or narrower, faster or slower than our default; the final height is set by the pull, not by the
+  glue, so it must be free for the glue to be judged on the *shape* of the opening (zipper vs all at
+  once).
+
+Residual vector: for each metric m in (area, width, height), (sim_m(t_k) − video_m(t_k)) · w_m / s_m
+stacked over the T video frames, where s_m is the largest value of the video's curve and w_m a user
+weight (default 1). The simulated curves go through the measurement model (:mod:`fitting.measurement`).
+The simulation keeps one state per video-rate frame of the scene (``scene.fps``); its curves, with the
+closed mouth at t = 0 prepended, are interpolated linearly to the video's times.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array
+
+from jaxlips.lips.constants import VISIBLE_GAP
+from jaxlips.lips.parameters import PARAMETER_INFO, LipParameters
+from jaxlips.lips.presets import scenario_scene
+from jaxlips.lips.scene import Scene
+from jaxlips.lips.simulate import simulate
+from jaxlips.render.outline import MouthOutline
+from jaxlips.render.profile import profile_metrics
+
+from .errors import FitError
+from .measurement import measured
+from .target import FITTED_METRICS, Target
+
+__all__ = [
+    "OPENING_RISE",
+    "DEFAULT_NAMES",
+    "DEFAULT_START",
+    "fit_scene",
+    "FitProblem",
+    "make_problem",
+    "unknowns",
+    "values_of",
+    "start_values",
+    "fitted_scene",
+    "simulated_curves",
+    "residuals",
+]
+
+#: Muscle activation ramp (s) of the fitted scenes. The presets ramp in 0.25 s, so the lips tear open
+#: within two or three frames and a break only tells the product g·s(M(t)) at one instant; with a
+#: 1 s ramp the zipper runs in stages over ~0.3 s (the stretch rises slowly, the front stalls between
+#: columns), the stages sample the breaking threshold at different moistures, and the glue strength
+#: and the evaporation rate can be told apart (measured: the Gauss–Newton correlation of the two
+#: falls from 0.999 to the value in the closing note of the fitting issue).
+OPENING_RISE = 1.0
+#: What a fit of a real video fits by default: the two saliva parameters and two nuisances.
+DEFAULT_NAMES = ("glue_strength", "evaporation_rate", "onset", "muscle_gain")
+#: Start values of positive parameters whose scene value is not positive (the presets have no
+#: evaporation): 100 /s, moisture gone from the paper's M0 = 100 in 1 s (the TaL clip fitted ~180 /s).
+DEFAULT_START = {"evaporation_rate": 100.0}
+
+
+def fit_scene(scenario: str, mesh, *, fps: float, dtype=jnp.float32, rise: float = OPENING_RISE,
+              dt_max: float | None = None, **params) -> Scene:
+    """The smooth (differentiable) scene a fit starts from: the ``scenario`` preset on ``mesh`` at
+    ``fps`` with the fitting ramp ``rise``; ``params``: values of :class:`LipParameters` fields."""
+    preset = {k: params.pop(k) for k in ("glue_strength", "evaporation_rate", "lambda_max", "initial_moisture")
+              if k in params}
+    scene, _ = scenario_scene(scenario, mesh, fps=fps, dtype=dtype, dt_max=dt_max, hard=False, rise=rise, **preset)
+    return scene.with_parameters(**params) if params else scene
+
+
+class FitProblem(eqx.Module):
+    """Everything a residual evaluation needs.
+
+    Attributes:
+        scene: the scene at the base parameter values (it carries its mesh and glue pattern).
+        outline: the mouth outline of the scene's mesh (for the soft metrics).
+        t: (T,) target times (s). target: (3, T) target curves. scale: (3,) weights / metric scales.
+        names: the fitted parameters, in :class:`LipParameters` order.
+        n_frames: frames simulated (covering the last target time).
+        tau, visible_gap: soft-metric settings (see :func:`jaxlips.render.profile.profile_metrics`).
+        work_width: the target's analysis work width (px) for the measurement model; None: compare
+            the soft metrics as they are.
+    """
+
+    scene: Scene
+    outline: MouthOutline
+    t: Array
+    target: Array
+    scale: Array
+    names: tuple[str, ...] = eqx.field(static=True)
+    n_frames: int = eqx.field(static=True)
+    tau: float = eqx.field(static=True, default=1e-4)
+    visible_gap: float = eqx.field(static=True, default=VISIBLE_GAP)
+    work_width: float | None = eqx.field(static=True, default=None)
+
+    @property
+    def num_residuals(self) -> int:
+        return int(self.target.size)
+
+
+def make_problem(
+    scene: Scene,
+    target: Target,
+    names: Sequence[str] = DEFAULT_NAMES,
+    *,
+    weights: Sequence[float] = (1.0, 1.0, 1.0),
+    tau: float = 1e-4,
+    visible_gap: float = VISIBLE_GAP,
+    measurement: bool = True,
+) -> FitProblem:
+    """Set up a fit of ``names`` (fields of :class:`LipParameters`) so that ``scene`` matches ``target``.
+
+    ``measurement``: pass the simulated curves through the analysis' measurement model."""
+    names = tuple(names)
+    unknown = [n for n in names if n not in PARAMETER_INFO]
+    if unknown:
+        raise FitError(f"unknown parameter(s) {unknown}: choose from {', '.join(PARAMETER_INFO)}")
+    if len(set(names)) != len(names) or not names:
+        raise FitError(f"parameters must be distinct and at least one: {names}")
+    w = np.asarray(weights, dtype=np.float64)
+    if w.shape != (3,) or np.any(w < 0) or not np.any(w > 0):
+        raise FitError(f"weights must be 3 non-negative numbers (area, width, height), got {weights}")
+    n_frames = max(2, math.ceil(target.duration * scene.fps - 1e-9))
+    dtype = scene.dtype
+    return FitProblem(
+        scene=scene,
+        outline=MouthOutline.of(scene.mesh),
+        t=jnp.asarray(target.t, dtype),
+        target=jnp.asarray(target.values, dtype),
+        scale=jnp.asarray(w / target.scales(), dtype),
+        names=tuple(n for n in PARAMETER_INFO if n in names),
+        n_frames=int(n_frames),
+        tau=float(tau),
+        visible_gap=float(visible_gap),
+        work_width=float(target.work_width) if measurement else None,
+    )
+
+
+def unknowns(problem: FitProblem, values: dict[str, float], dtype=None) -> LipParameters:
+    """Natural parameter values → the unknowns (a LipParameters in the unconstrained space)."""
+    out = {}
+    for n in problem.names:
+        if n not in values:
+            raise FitError(f"no start value for {n}")
+        v = float(values[n])
+        if not math.isfinite(v):
+            raise FitError(f"the start value of {n} must be finite, got {v}")
+        if PARAMETER_INFO[n].positive and not v > 0:
+            raise FitError(f"{n} must be positive to be fitted in log space, got {v}")
+        out[n] = jnp.asarray(v, dtype or problem.scene.dtype)
+    return LipParameters(**out).unconstrained()
+
+
+def values_of(y: LipParameters) -> dict[str, float]:
+    """The unknowns → natural parameter values as Python floats."""
+    return y.constrained().values()
+
+
+def start_values(problem: FitProblem) -> dict[str, float]:
+    """The start of a fit when none is given: the scene's values, with :data:`DEFAULT_START` for a
+    positive parameter that is not positive in the scene."""
+    out = problem.scene.parameters(problem.names).values()
+    for n, v in out.items():
+        if PARAMETER_INFO[n].positive and not v > 0:
+            out[n] = DEFAULT_START[n]
+    return out
+
+
+def fitted_scene(problem: FitProblem, y: LipParameters) -> Scene:
+    """The scene at the unknowns ``y``."""
+    return problem.scene.with_parameters(y.constrained())
+
+
+def simulated_curves(problem: FitProblem, y: LipParameters) -> tuple[Array, Array]:
+    """Simulate at ``y``: times (F+1,) from 0 and the soft metric curves (3, F+1) (area, width, height)."""
+    traj = simulate(fitted_scene(problem, y), n_frames=problem.n_frames, check_finite=False)
+
+    def metrics(p, d):
+        m = profile_metrics(problem.outline, p, d, tau=problem.tau, visible_gap=problem.visible_gap)
+        return jnp.stack([m[k] for k in FITTED_METRICS])
+
+    curves = jax.vmap(metrics)(traj.positions(), traj.damage).T  # (3, F)
+    if problem.work_width is not None:
+        curves = measured(curves, problem.work_width)
+    curves = jnp.concatenate([jnp.zeros((3, 1), curves.dtype), curves], axis=1)
+    times = jnp.concatenate([jnp.zeros(1, traj.time.dtype), traj.time])
+    return times, curves
+
+
+def residuals(y: LipParameters, problem: FitProblem) -> Array:
+    """The (3T,) weighted residual vector at the unknowns ``y`` (see the module docstring)."""
+    times, curves = simulated_curves(problem, y)
+    sim = jax.vmap(lambda c: jnp.interp(problem.t, times, c))(curves)  # (3, T)
+    dtype = jax.tree_util.tree_leaves(y)[0].dtype
+    # in the unknowns' dtype: a float32 problem stays float32 when x64 is on (optimistix needs one structure)
+    return ((sim - problem.target) * problem.scale[:, None]).reshape(-1).astype(dtype)

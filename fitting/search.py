@@ -1,0 +1,70 @@
+"""The start search: the best point of nested log grids of the saliva parameters before LM."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.flatten_util import ravel_pytree
+
+from jaxlips.lips.parameters import PARAMETER_INFO
+
+from .problem import FitProblem, residuals
+
+__all__ = ["search_start", "SEARCH_LEVELS", "SEARCHED"]
+
+#: Factors tried for each searched parameter before Levenberg–Marquardt: a coarse log grid around the
+#: start (0.45x to 2.2x, steps of ~1.5x), then a finer one around the coarse grid's best point (steps of
+#: ~1.22x; see :func:`search_start`). No product of the factors is within 9 % of 0.5 or 2, so from a
+#: start 2x off the search does not land on the answer by construction: LM does the last ~10 %.
+SEARCH_LEVELS = ((0.45, 0.67, 1.0, 1.5, 2.2), (0.82, 1.0, 1.22))
+#: The parameters the start search varies (the physical ones; nuisances stay at their start).
+SEARCHED = ("glue_strength", "evaporation_rate")
+
+
+def search_start(problem: FitProblem, y0, levels=SEARCH_LEVELS, searched=SEARCHED, *, progress=None,
+                 start_loss=None):
+    """The best point of nested log grids around θ0: at each level, each searched parameter times
+    each factor of the level (all combinations; the others as they are), centred on the best point so
+    far. Why: the loss of a sticky mouth is V-shaped around the optimum and not convex far from it —
+    a wrong glue/evaporation pair opens the lips in other frames and the zipper's stages (columns
+    breaking in bursts) give it plateaus and local minima; measured on the synthetic target (60 fps),
+    the loss along the glue strength is monotone within ±30 % of the optimum, so LM is started from
+    a point of the finer grid (steps of 22 %).
+
+    The points run one after the other through the residual function the fit compiles anyway (no
+    compilation of its own): a batch of simulations under ``vmap`` was slower than the same runs in
+    turn on XLA CPU (coarse mouth, 8 points: 11.2 s against 7.4 s; on the paper mouth the batch of 25
+    had not finished after 45 min, ~4x its serial time). ``progress(i, n, loss)`` is called after
+    each point. ``start_loss``: the loss at θ0 if known (the fit has it), so that θ0 is not run again.
+    Returns (unknowns, loss there, number of simulations).
+    """
+    theta0, unravel = ravel_pytree(y0)
+    idx = [i for i, n in enumerate(problem.names) if n in searched and PARAMETER_INFO[n].positive]
+    if not idx or not levels:
+        return y0, None, 0
+    res = jax.jit(residuals)
+    best = np.asarray(theta0, dtype=np.float64)
+    best_loss, n_sims = start_loss, 0
+    grids_per_level = []
+    for factors in levels:
+        logs = np.log(np.asarray(factors, dtype=np.float64))
+        grids_per_level.append(np.meshgrid(*([logs] * len(idx)), indexing="ij"))
+    n_total = sum(g[0].size for g in grids_per_level) - len(levels) + (start_loss is None)  # known centres
+    for grids in grids_per_level:
+        pts = np.repeat(best[None], grids[0].size, axis=0)
+        for g, i in zip(grids, idx):
+            pts[:, i] += g.ravel()
+        if best_loss is not None:  # the centre is known already
+            pts = pts[np.any(np.abs(pts - best[None]) > 1e-12, axis=1)]
+        losses = np.empty(len(pts))
+        for k, pt in enumerate(pts):
+            r = np.asarray(res(unravel(jnp.asarray(pt, theta0.dtype)), problem), dtype=np.float64)
+            losses[k] = 0.5 * np.sum(r**2) if np.all(np.isfinite(r)) else np.inf
+            n_sims += 1
+            if progress is not None:
+                progress(n_sims, n_total, losses[k])
+        k = int(np.argmin(losses))
+        if best_loss is None or losses[k] < best_loss:
+            best, best_loss = pts[k], float(losses[k])
+    return unravel(jnp.asarray(best, theta0.dtype)), best_loss, n_sims

@@ -1,0 +1,117 @@
+"""Named sticky-lip presets: the paper's three animations.
+
+Presets (:data:`SCENARIOS`):
+
+* ``nonsticky`` — no glue: the saliva layer starts broken, the lips part along the whole width at once;
+* ``single`` — uniform glue g = 0.08: the opening starts at the centre and zippers to the corners;
+* ``double`` — glue 0.08 with 0.18 on the central elements (a 4 mm patch): two openings either side
+  of a stuck central bridge, which then breaks and they merge (the paper: about frame 45 at 60 fps).
+
+Each is a one-ramp muscle activation with the hard breaking switch (forward animations); the command
+``jaxlips simulate`` runs them (:mod:`jaxlips.cli.simulate`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from jaxlips.lips.constants import DEFAULT_LAMBDA_MAX, GLUE_STRENGTH, PATCH_GLUE_STRENGTH, PATCH_WIDTH
+from jaxlips.lips.mesh import mouth_mesh
+from jaxlips.lips.saliva import glue_pattern
+from jaxlips.lips.scene import Scene, make_scene
+
+__all__ = ["Scenario", "SCENARIOS", "scenario_scene", "broken_time"]
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A preset. ``glue``: "none", "uniform" or "central"; ``glue_strength`` the uniform/base value,
+    ``patch_strength`` the central value; the rest as :func:`jaxlips.lips.scene.make_scene`."""
+
+    name: str
+    description: str
+    glue: str
+    glue_strength: float = GLUE_STRENGTH
+    patch_strength: float = PATCH_GLUE_STRENGTH
+    patch_width: float = PATCH_WIDTH
+    lambda_max: float = DEFAULT_LAMBDA_MAX
+    initial_moisture: float = 100.0
+    critical_moisture: float = 100.0
+    evaporation_rate: float = 0.0
+    duration: float = 1.0
+
+
+SCENARIOS: dict[str, Scenario] = {
+    "nonsticky": Scenario("nonsticky", "no glue: the lips part along the whole width at once", "none", 0.0),
+    "single": Scenario("single", "uniform glue 0.08: one opening zippering from the centre to the corners", "uniform"),
+    "double": Scenario(
+        "double", "glue 0.08 with 0.18 on the central elements: two openings, then the bridge breaks", "central"
+    ),
+}
+
+
+def scenario_scene(
+    name: str | Scenario,
+    mesh="paper",
+    *,
+    glue_strength: float | None = None,
+    evaporation_rate: float | None = None,
+    lambda_max: float | None = None,
+    initial_moisture: float | None = None,
+    hard: bool = True,
+    **scene_kw,
+) -> tuple[Scene, Scenario]:
+    """The :class:`~jaxlips.lips.scene.Scene` of a preset, with optional overrides (``mesh``: a
+    LipMesh or a resolution for :func:`~jaxlips.lips.mesh.mouth_mesh`; ``scene_kw`` go to
+    :func:`~jaxlips.lips.scene.make_scene`).
+
+    Presets are forward animations, so by default they use the hard (zero-temperature) breaking
+    switch, which gives the paper's sharp behaviour; ``hard=False`` gives the smooth damage at the
+    default temperature (for fitting and gradients).
+
+    Returns (scene, scenario) where ``scenario`` has the overrides applied.
+    """
+    sc = SCENARIOS[name] if isinstance(name, str) else name
+    if isinstance(name, str) and name not in SCENARIOS:
+        raise ValueError(f"unknown scenario {name!r}: use one of {', '.join(SCENARIOS)}")
+    upd = {}
+    if glue_strength is not None:
+        if sc.glue == "central" and sc.glue_strength > 0:
+            upd["patch_strength"] = sc.patch_strength * glue_strength / sc.glue_strength
+        upd["glue_strength"] = float(glue_strength)
+    for k, v in (("evaporation_rate", evaporation_rate), ("lambda_max", lambda_max), ("initial_moisture", initial_moisture)):
+        if v is not None:
+            upd[k] = float(v)
+    sc = replace(sc, **upd)
+    if isinstance(mesh, str) or not hasattr(mesh, "saliva_elements"):
+        mesh = mouth_mesh(mesh)
+    broken = sc.glue == "none" or (sc.glue_strength == 0 and sc.glue != "central")
+    if sc.glue == "central" and sc.glue_strength > 0:
+        pattern = glue_pattern(mesh, "central", patch_ratio=sc.patch_strength / sc.glue_strength,
+                               patch_width=sc.patch_width)
+    else:
+        pattern = glue_pattern(mesh, "uniform")
+    scene = make_scene(
+        mesh,
+        glue_strength=sc.glue_strength,
+        glue_pattern=pattern,
+        lambda_max=sc.lambda_max,
+        initial_moisture=sc.initial_moisture,
+        critical_moisture=sc.critical_moisture,
+        evaporation_rate=sc.evaporation_rate,
+        broken=broken,
+        hard=hard,
+        **scene_kw,
+    )
+    return scene, sc
+
+
+def broken_time(damage: np.ndarray, time: np.ndarray, level: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+    """Per saliva element, the first frame index (−1: never) and time (NaN) where damage ≥ ``level``."""
+    damage = np.asarray(damage)
+    hit = damage >= level
+    frame = np.where(hit.any(0), hit.argmax(0), -1)
+    t = np.where(frame >= 0, np.asarray(time)[np.maximum(frame, 0)], np.nan)
+    return frame, t

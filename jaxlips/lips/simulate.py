@@ -1,0 +1,178 @@
+"""Running a lip scene: the central-difference integrator with breaking saliva, one state per frame.
+
+Order within one step n (t = nΔt): internal force with the saliva scaled by (1 − d_{n−1});
+central-difference update (:func:`jaxlips.fem.integrator.central_difference`: lumped, then the slit
+pairs' 2×2 correction with β scaled by (1 − d_{n−1}) too); then the damage is updated from the stretch
+at u_n: d_n = max(d_{n−1}, σ((λ(u_n) − λ_c(t_n))/τ)). (The damage acts on the force one step later.)
+The glue field is ``scene.glue_strength · scene.glue_pattern``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array
+
+from jaxlips.errors import SimulationError
+from jaxlips.fem.integrator import central_difference, rollout
+from jaxlips.fem.kernels import ElementKernel, kernel_force, lumped_mass
+from jaxlips.lips.saliva import break_threshold, damage_update, layer_stretch
+from jaxlips.lips.scene import Scene
+from jaxlips.lips.slit_inertia import correct_update
+
+__all__ = ["SceneTrajectory", "simulate", "contour_gap"]
+
+
+class SceneTrajectory(eqx.Module):
+    """Per-frame result of :func:`simulate` (F frames).
+
+    Attributes:
+        u: (F, N, 3) node displacements (m); positions are ``nodes + u`` (:meth:`positions`).
+        damage: (F, S) saliva damage. time: (F,) frame times (s). gap: (F, C) opening per contour
+            column (:func:`contour_gap`). moisture: (F, S). threshold: (F, S) λ_c.
+        max_stretch: (F, S) running max of λ − λ_c. first_nonfinite_step: first bad step or −1.
+        nodes: (N, 3) reference nodes. initial_damage: (S,) the damage at t = 0.
+    """
+
+    u: Array
+    damage: Array
+    time: Array
+    gap: Array
+    moisture: Array
+    threshold: Array
+    max_stretch: Array
+    first_nonfinite_step: Array
+    nodes: Array
+    initial_damage: Array
+
+    def positions(self) -> Array:
+        """(F, N, 3) deformed node positions (m)."""
+        return self.nodes[None] + self.u
+
+    def with_rest(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """NumPy positions (F+1, N, 3), damage (F+1, S) and times (F+1,) with the rest frame (t = 0)
+        first: what a video of the run shows, from the closed mouth on."""
+        nodes = np.asarray(self.nodes)
+        pos = np.concatenate([nodes[None], nodes[None] + np.asarray(self.u)])
+        damage = np.asarray(self.damage)
+        dam = np.concatenate([np.asarray(self.initial_damage, damage.dtype)[None], damage])
+        t = np.concatenate([[0.0], np.asarray(self.time, float)])
+        return pos, dam, t
+
+
+def contour_gap(scene: Scene, u: Array) -> Array:
+    """Opening per contour column: y(upper) − y(lower) − rest gap = u_y(upper) − u_y(lower)
+    (deformed, front edge; ``u`` (..., N, 3)). Positive = open."""
+    return u[..., scene.upper_contour, 1] - u[..., scene.lower_contour, 1]
+
+
+class _Aux(NamedTuple):
+    """What the scene carries from step to step besides the displacements."""
+
+    damage: Array  # (S,) saliva damage
+    excess: Array  # (S,) running max of λ − λ_c
+
+
+@eqx.filter_jit
+def _run(scene: Scene, n_frames: int, spf: int, hard: bool, progress: bool = False):
+    model = scene.model
+    dt = model.dt
+    dtype = model.dtype
+    kernel = ElementKernel.of(model)
+    mass = lumped_mass(model)
+    pattern = scene.muscles.force_pattern(mass)
+    prescribed = model.bcs.prescribed
+    n_tissue = model.num_elements - scene.saliva_elements.shape[0]  # saliva elements are last
+    normal = scene.saliva_normal
+    glue = scene.glue
+    ones = jnp.ones(n_tissue, dtype)
+    inertia = scene.inertia
+
+    def threshold(t):
+        return break_threshold(glue, scene.moisture.stickiness_at(t, hard=hard), scene.lambda_max)
+
+    def force(u, aux: _Aux, n):
+        t = n.astype(dtype) * dt
+        f_int, f_def = kernel_force(kernel, u, jnp.concatenate([ones, 1.0 - aux.damage]))
+        lam = layer_stretch(f_def[:, :, n_tissue:], normal)
+        lam_c = threshold(t)
+        damage = damage_update(aux.damage, lam, lam_c, scene.tau, hard=hard)
+        excess = jnp.maximum(aux.excess, lam - lam_c)
+        return scene.muscles.activation(t) * pattern - f_int, _Aux(damage, excess)
+
+    def correct(u_next, state, a):
+        return correct_update(inertia, inertia.beta(state.aux.damage), u_next, state.u, state.u_prev, a, dt)
+
+    def constrain(u_next, n):
+        return jnp.where(prescribed, 0.0, u_next)
+
+    init, step = central_difference(force, mass, model.damping, dt, correct=None if inertia is None else correct,
+                                    constrain=constrain)
+
+    def save(s, k):
+        t_end = ((k + 1) * spf).astype(dtype) * dt
+        m = scene.moisture.at(t_end, hard=hard)
+        return s.u.T, s.aux.damage, s.aux.excess, jnp.broadcast_to(m, s.aux.damage.shape), threshold(t_end)
+
+    d0 = scene.initial_damage
+    state = init(jnp.zeros((3, model.num_nodes), dtype), _Aux(d0, jnp.full_like(d0, -jnp.inf)))
+    state, (u, damage, excess, moist, thr) = rollout(step, state, n_frames, spf, save, progress=progress)
+    time = (jnp.arange(1, n_frames + 1) * spf).astype(dtype) * dt
+    return SceneTrajectory(
+        u=u, damage=damage, time=time, gap=contour_gap(scene, u), moisture=moist, threshold=thr,
+        max_stretch=excess, first_nonfinite_step=state.bad, nodes=model.nodes, initial_damage=d0,
+    )
+
+
+def simulate(
+    scene: Scene,
+    duration: float | None = None,
+    fps: float | None = None,
+    *,
+    n_frames: int | None = None,
+    hard: bool | None = None,
+    check_finite: bool = True,
+    progress: bool = False,
+) -> SceneTrajectory:
+    """Run the scene from rest for ``duration`` seconds (or ``n_frames`` frames), one state per frame.
+
+    Args:
+        scene: the scene. duration: simulated time (s), rounded to whole frames (at least one).
+        fps: must equal ``scene.fps`` if given (the time step was chosen to divide its frame period).
+        n_frames: number of frames instead of ``duration``.
+        hard: override ``scene.hard`` (hard-switch damage, exact moisture clamp).
+        check_finite: raise :class:`~jaxlips.errors.SimulationError` on NaN/inf (skipped under
+            transformations).
+        progress: print "simulated frame k/n" on stderr about every tenth of the run.
+
+    Memory grows only with the saved frames; ``lax.scan`` over frames, inner scan over the
+    ``scene.steps_per_frame`` steps of a frame.
+    """
+    if fps is not None and abs(float(fps) - scene.fps) > 1e-9 * scene.fps:
+        raise ValueError(
+            f"fps={fps} differs from the scene's {scene.fps}: the time step was chosen to divide 1/{scene.fps} s; "
+            "build the scene with make_scene(..., fps=...)"
+        )
+    if n_frames is None:
+        if duration is None:
+            raise ValueError("give duration or n_frames")
+        if not (duration > 0 and math.isfinite(duration)):
+            raise ValueError(f"duration must be positive, got {duration}")
+        n_frames = max(1, round(duration * scene.fps))
+    n_frames = int(n_frames)
+    if n_frames < 1:
+        raise ValueError(f"n_frames must be >= 1, got {n_frames}")
+    traj = _run(scene, n_frames, scene.steps_per_frame, scene.hard if hard is None else bool(hard), bool(progress))
+    if check_finite:
+        try:
+            bad = int(traj.first_nonfinite_step)
+        except jax.errors.ConcretizationTypeError:
+            bad = -1
+        if bad >= 0:
+            raise SimulationError(f"the sticky-lip simulation produced NaN/inf at step {bad} (t = {bad * scene.dt:.6g} s)")
+    return traj
