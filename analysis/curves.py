@@ -25,6 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxlips.io.json_file import jsonable
+
 from jaxlips.io.atomic import atomic_open
 
 from .errors import AnalysisError
@@ -144,22 +146,6 @@ def read_csv(path: str | os.PathLike) -> Curves:
     )
 
 
-def _jsonable(v):
-    if isinstance(v, dict):
-        return {str(k): _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, np.ndarray):
-        return _jsonable(v.tolist())
-    if isinstance(v, (np.integer,)):
-        return int(v)
-    if isinstance(v, (float, np.floating)):
-        return float(v) if math.isfinite(v) else None
-    if isinstance(v, Box):
-        return list(v.as_tuple())
-    return v
-
-
 def write_json(curves: Curves, path: str | os.PathLike) -> Path:
     """Write per-frame openings with their ids, and the events, as JSON (atomically)."""
     frames = []
@@ -189,7 +175,7 @@ def write_json(curves: Curves, path: str | os.PathLike) -> Path:
         "events": [e.as_dict() for e in curves.events],
     }
     with atomic_open(path, "w") as fh:
-        json.dump(_jsonable(doc), fh, indent=1)
+        json.dump(jsonable(doc), fh, indent=1)
         fh.write("\n")
     return Path(path)
 

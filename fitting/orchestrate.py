@@ -26,7 +26,7 @@ from .jacobian import residual_function
 from .problem import FitProblem, residuals, simulated_curves, start_values, unknowns, values_of
 from .result import FitResult
 from .search import search_start
-from .solver import LevenbergMarquardt, solve_message, termination_norm
+from .solver import LevenbergMarquardt, final_residuals_and_jacobian, solve_message, termination_norm
 
 __all__ = ["fit"]
 
@@ -120,10 +120,7 @@ def fit(
     y = sol.value
     if not all(np.isfinite(float(v)) for v in jax.tree_util.tree_leaves(y)):
         raise FitError(f"the fit diverged (parameters became non-finite: {values_of(y)})")
-    # the residuals and Jacobian at the last accepted point (= sol.value) are in the solver's state: the
-    # Jacobian is a matrix product there (our JVP rule), so no simulation runs again for them
-    res = np.asarray(sol.state.f_info.residual)
-    jac = np.asarray(sol.state.f_info.jac.as_matrix())
+    res, jac = final_residuals_and_jacobian(sol)
     wall = time.perf_counter() - t0
     if not (np.all(np.isfinite(res)) and np.all(np.isfinite(jac))):
         raise FitError("the fit diverged: the residuals or their Jacobian are NaN/inf at the end")

@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxlips.io.json_file import jsonable
+
 from .target import FITTED_METRICS
 
 __all__ = ["FitResult"]
@@ -101,7 +103,7 @@ class FitResult:
 
         path = Path(path)
         with atomic_open(path, "w") as fh:
-            json.dump(_jsonable(self.to_dict()), fh, indent=1)
+            json.dump(jsonable(self.to_dict()), fh, indent=1)
 
     def write_csv(self, path: str | os.PathLike, nonsticky: np.ndarray | None = None) -> None:
         """Columns t, target_<m>, fitted_<m>, start_<m> (and nonsticky_<m>) for m in area, width, height."""
@@ -120,15 +122,3 @@ class FitResult:
                 fh.write(",".join(f"{float(v):.9g}" for v in row) + "\n")
 
 
-def _jsonable(obj):
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, (np.floating, np.integer)):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, float) and not np.isfinite(obj):
-        return None
-    return obj

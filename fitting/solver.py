@@ -1,8 +1,9 @@
 """Levenberg–Marquardt for the fit: optimistix's solver with two termination rules added.
 
 This is the one module that reads optimistix's solver state (``y_eval``, ``num_accepted_steps``,
-``num_steps_since_acceptance`` of its Gauss–Newton state, and in :func:`solve_message` the final
-state); :data:`CHECKED_OPTIMISTIX` names the versions it was checked against, and
+``num_steps_since_acceptance`` of its Gauss–Newton state; ``f_info`` and
+``num_steps_since_acceptance`` of the final state in :func:`final_residuals_and_jacobian` and
+:func:`solve_message`); :data:`CHECKED_OPTIMISTIX` names the versions it was checked against, and
 ``tests/fitting/test_solver.py`` pins them. Everything else composes optimistix's public parts: the
 solver's descent and trust region are its own, and the norm of the termination test is ours
 (:func:`termination_norm`).
@@ -10,15 +11,18 @@ solver's descent and trust region are its own, and the norm of the termination t
 
 from __future__ import annotations
 
-from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optimistix as optx
 
 from jaxlips.lips.parameters import LipParameters
 
-__all__ = ["LevenbergMarquardt", "termination_norm", "solve_message", "F_TOLERANCE_FACTOR", "CHECKED_OPTIMISTIX"]
+__all__ = [
+    "LevenbergMarquardt", "termination_norm", "solve_message", "final_residuals_and_jacobian", "F_TOLERANCE_FACTOR",
+    "CHECKED_OPTIMISTIX",
+]
 
 #: The optimistix versions whose solver state this module reads (``_GaussNewtonState``).
 CHECKED_OPTIMISTIX = ("0.1.0",)
@@ -61,6 +65,13 @@ def termination_norm(x) -> jax.Array:
     if isinstance(x, LipParameters):
         return optx.max_norm(x)
     return optx.rms_norm(x) / F_TOLERANCE_FACTOR
+
+
+def final_residuals_and_jacobian(sol) -> tuple[np.ndarray, np.ndarray]:
+    """The residuals (M,) and Jacobian (M, P) at the last accepted point (``sol.value``), from the
+    solver's state: the Jacobian is a matrix product there (our JVP rule), so no simulation runs
+    again for them."""
+    return np.asarray(sol.state.f_info.residual), np.asarray(sol.state.f_info.jac.as_matrix())
 
 
 def solve_message(sol) -> str:

@@ -15,8 +15,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxlips.lips.mesh import LipMesh, mouth_mesh
-from jaxlips.render import Camera, natural_box, render_frames, write_video
-from jaxlips.lips.scene import simulate
+from jaxlips.io.video import write_video
+from jaxlips.render.camera import Camera, natural_box
+from jaxlips.render.painter import render_frames
+from jaxlips.lips.simulate import simulate
 
 from .problem import OPENING_RISE, fit_scene
 from .target import Target
@@ -69,12 +71,8 @@ def synthetic_video(
     if "muscle_gain" in truth:
         extra["muscle_gain"] = truth["muscle_gain"]
     scene = fit_scene(scenario, mesh, fps=fps, dtype=dtype, dt_max=dt_max, rise=rise, **overrides, **extra)
-    traj = simulate(scene, duration)
-    positions = np.asarray(traj.nodes)[None] + np.asarray(traj.u)
-    damage = np.asarray(traj.damage)
     # the first video frame is the mouth at rest (t = 0), then one frame per simulated frame
-    positions = np.concatenate([np.asarray(traj.nodes)[None], positions])
-    damage = np.concatenate([np.asarray(scene.initial_damage)[None], damage])
+    positions, damage, _ = simulate(scene, duration).with_rest()
     camera = Camera.around_mouth(mesh, mouth_px)
     box = natural_box(mesh, camera)
     frames = list(render_frames(mesh, positions, damage, camera))

@@ -13,7 +13,6 @@ interrupted run leaves no half-written results.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path

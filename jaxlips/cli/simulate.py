@@ -45,8 +45,9 @@ HELP_LAMBDA_MAX = 1.8
 
 
 def _write_summary(path: str, summary: dict) -> None:
-    with atomic_open(path, "w") as fh:
-        fh.write(json.dumps(summary, indent=1))
+    from jaxlips.io.json_file import write_json
+
+    write_json(path, summary)
 
 
 def run_scenario(

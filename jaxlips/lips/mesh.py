@@ -295,6 +295,15 @@ class LipMesh:
             elements: (Z,) ids of the slit-row elements, ascending.
             pair_of: (Z, 4) the pair ids of each element's across-row edges (corners 0-3, 1-2, 4-7, 5-6).
         """
+        cached = self.__dict__.get("_slit_pairs")
+        if cached is None:
+            cached = self._compute_slit_pairs()
+            for a in cached:
+                a.setflags(write=False)
+            object.__setattr__(self, "_slit_pairs", cached)
+        return cached
+
+    def _compute_slit_pairs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         nx, ny, _ = self.grid_shape
         j = (self.elements[:, 0] // (nx + 1)) % (ny + 1)
         elements = np.flatnonzero(j == self.slit_row)

@@ -82,13 +82,8 @@ def _named_meshes() -> dict[str, LipMesh]:
 
 def named_resolution(mesh: LipMesh) -> str | None:
     """The name of ``mesh`` if it is one of :func:`~jaxlips.lips.mesh.mouth_mesh`'s named meshes with
-    the default geometry, else None."""
-    for name, ref in _named_meshes().items():
-        if ref.num_nodes == mesh.num_nodes and ref.num_elements == mesh.num_elements and np.array_equal(
-            ref.elements, mesh.elements
-        ) and np.allclose(ref.nodes, mesh.nodes, rtol=0, atol=1e-12):
-            return name
-    return None
+    the default geometry (equal geometry: :meth:`~jaxlips.lips.mesh.LipMesh.fingerprint`), else None."""
+    return next((name for name, ref in _named_meshes().items() if ref == mesh), None)
 
 
 #: Stable steps (s) of the named meshes' intact scenes by :func:`stable_time_step` (float64, 400
