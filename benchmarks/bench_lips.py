@@ -3,7 +3,7 @@
     .venv/bin/python benchmarks/bench_lips.py [--resolution paper] [--duration 1.0] [--jac-duration 0.1]
 
 Wall time of ``--duration`` s of simulated time of the ``single`` scenario (float32, 60 fps,
-the default step of the mesh, see jaxlips.scene), timed on a second, compiled call (the first, with its compile, is reported too), and the cost of the 2-parameter forward-mode Jacobian (glue_scale, evaporation_rate; vmap
+the default step of the mesh, see jaxlips.lips.timestep), timed on a second, compiled call (the first, with its compile, is reported too), and the cost of the 2-parameter forward-mode Jacobian (glue_strength, evaporation_rate; vmap
 of two JVPs in turn, smooth damage at the default τ) relative to a smooth forward run of ``--jac-duration`` s.
 The timed 1 s run is the preset as the CLI runs it (hard switch). Also prints the nonsticky opening
 height at 0.3 s (muscle calibration) when ``--calibrate`` is given.
@@ -19,9 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxlips.mesh import mouth_mesh
-from jaxlips.scenarios import scenario_scene
-from jaxlips.scene import simulate
+from jaxlips import mouth_mesh, scenario_scene, simulate
 
 
 def _timed(fn, *a):
@@ -67,10 +65,10 @@ def main() -> None:
     smooth, _ = scenario_scene("single", mesh, hard=False, dtype=jnp.float32)
 
     def measure(p):  # the Jacobian needs the smooth damage (the hard switch is a staircase)
-        s = smooth.with_params(glue_scale=p[0], evaporation_rate=p[1])
+        s = smooth.with_parameters(glue_strength=p[0], evaporation_rate=p[1])
         return fwd(s, nj)
 
-    p0 = jnp.array([1.0, 0.0], jnp.float32)
+    p0 = jnp.array([float(smooth.glue_strength), 0.0], jnp.float32)
     # tangents one after the other (lax.map): vmap over them was ~13x a forward run on this CPU
     jac = jax.jit(lambda p: jax.lax.map(lambda t: jax.jvp(measure, (p,), (t,))[1], jnp.eye(2, dtype=p.dtype)))
     t_f, _ = _timed(jax.jit(measure), p0)

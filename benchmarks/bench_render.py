@@ -21,10 +21,7 @@ jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from jaxlips.mesh import mouth_mesh  # noqa: E402
-from jaxlips.render import Camera, MouthOutline, profile_metrics, raster_metrics  # noqa: E402
-from jaxlips.scenarios import scenario_scene  # noqa: E402
-from jaxlips.scene import simulate  # noqa: E402
+from jaxlips import Camera, MouthOutline, mouth_mesh, profile_metrics, raster_metrics, scenario_scene, simulate  # noqa: E402
 
 
 def timeit(f, *a, repeat=5):
@@ -55,7 +52,7 @@ def main() -> None:
     mesh = mouth_mesh(args.resolution)
     scene, _ = scenario_scene("single", mesh, dtype=jnp.float64)
     tr = simulate(scene, n_frames=args.frame + 1)
-    x = jnp.asarray(mesh.nodes) + tr.u[args.frame]
+    x = tr.positions()[args.frame]
     d = tr.damage[args.frame]
     out = MouthOutline.of(mesh)
     cam = Camera.around_mouth(mesh, args.raster_px)

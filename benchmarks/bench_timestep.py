@@ -1,5 +1,5 @@
 """The time-step issue's benchmark (run by hand): the ``"scaled"`` formulation (selective mass scaling
-of the slit row, :mod:`jaxlips.slit_inertia`) against the ``"reference"`` one (solid saliva elements,
+of the slit row, :mod:`jaxlips.lips.slit_inertia`) against the ``"reference"`` one (solid saliva elements,
 lumped masses, Δt = 1e-5 s), side by side in one run.
 
     .venv/bin/python benchmarks/bench_timestep.py [--resolutions coarse,paper] [--duration 0.5] [--timing-only]
@@ -9,7 +9,10 @@ lumped masses, Δt = 1e-5 s), side by side in one run.
 2. Agreement (float64, each preset, each resolution, ``--duration`` s): with the hard switch, the zipper
    order, the largest break-frame difference per saliva element and the opening counts; with the smooth
    damage, the largest per-frame difference of the soft curves (width, height over W; area over W²).
-3. The stable step (power iteration, :func:`jaxlips.scene.stable_time_step`) of each scene.
+3. The stable step (power iteration, :func:`jaxlips.lips.timestep.stable_time_step`) of each scene.
+
+``--timing-resolution``/``--timing-duration`` (default paper, 1 s) size the speed run (a quick check:
+``--timing-resolution coarse --timing-duration 0.05 --resolutions coarse --duration 0.05``).
 """
 
 from __future__ import annotations
@@ -24,9 +27,9 @@ import numpy as np
 
 jax.config.update("jax_enable_x64", True)
 
-from jaxlips.mesh import mouth_mesh  # noqa: E402
-from jaxlips.scenarios import broken_time, scenario_scene, soft_curves, with_rest  # noqa: E402
-from jaxlips.scene import count_openings, open_segments, simulate, stable_time_step  # noqa: E402
+from fitting import soft_curves  # noqa: E402
+from jaxlips import count_openings, mouth_mesh, open_segments, scenario_scene, simulate, stable_time_step  # noqa: E402
+from jaxlips.lips.presets import broken_time  # noqa: E402
 
 
 def _run(name, mesh, formulation, hard, duration, dtype=jnp.float64):
@@ -66,8 +69,7 @@ def agreement(resolution: str, duration: float) -> None:
         smooth = {}
         for form in ("reference", "scaled"):
             scene, traj = _run(name, mesh, form, False, duration)
-            pos, dam, t = with_rest(mesh, np.asarray(traj.u), np.asarray(traj.damage), scene.initial_damage, np.asarray(traj.time))
-            smooth[form] = soft_curves(mesh, pos, dam, t)
+            smooth[form] = soft_curves(mesh, *traj.with_rest())
         a, b = smooth["reference"], smooth["scaled"]
         print(
             f"  {resolution} {name}: dt {sr.dt:.3g} vs {ss.dt:.4g} s | hard: zipper order same {order_same}, "
@@ -83,9 +85,11 @@ def main() -> None:
     ap.add_argument("--resolutions", default="coarse,paper")
     ap.add_argument("--duration", type=float, default=0.5)
     ap.add_argument("--timing-only", action="store_true")
+    ap.add_argument("--timing-resolution", default="paper")
+    ap.add_argument("--timing-duration", type=float, default=1.0)
     args = ap.parse_args()
     print("speed (float32):", flush=True)
-    timing("paper")
+    timing(args.timing_resolution, args.timing_duration)
     if args.timing_only:
         return
     print("stable steps (power iteration, intact layer, float64):", flush=True)

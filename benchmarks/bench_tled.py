@@ -25,10 +25,9 @@ import numpy as np
 
 jax.config.update("jax_enable_x64", True)
 
-from jaxlips.io import read_niftysim  # noqa: E402
-from jaxlips.mesh import SALIVA, mouth_mesh  # noqa: E402
+from jaxlips import BoundaryConditions, make_model, mouth_mesh, read_niftysim, simulate_model  # noqa: E402
+from jaxlips.lips.mesh import SALIVA  # noqa: E402
 from jaxlips.shared_data import shared_path  # noqa: E402
-from jaxlips.tled import BoundaryConditions, make_model, simulate  # noqa: E402
 
 
 def timing_model(dtype):
@@ -70,7 +69,7 @@ def forward_and_jvp(model, steps):
 
     def scalar(scales):
         m = eqx.tree_at(lambda m: (m.mu, m.damping), model, (model.mu * scales[0], model.damping * scales[1]))
-        return jnp.sum(weights * simulate(m, steps, check_finite=False).u_final)
+        return jnp.sum(weights * simulate_model(m, steps, check_finite=False).u_final)
 
     ones = jnp.ones(2, model.dtype)
     fwd = jax.jit(scalar)
@@ -94,7 +93,7 @@ def main():
     for name, build in (("timing_40x40x16", timing_model), ("mouth_paper", mouth_model)):
         for dtype in (np.float32, np.float64):
             model = build(dtype)
-            t = best_time(lambda: simulate(model, args.steps, check_finite=False).u_final, args.repeats)
+            t = best_time(lambda: simulate_model(model, args.steps, check_finite=False).u_final, args.repeats)
             rate = args.steps * model.num_elements / t
             rates[(name, np.dtype(dtype).name)] = rate
             print(f"{name:16s} {np.dtype(dtype).name}: {model.num_elements} el, {args.steps} steps in {t:.3f} s "

@@ -5,10 +5,11 @@ contours. The paper's pipeline measures pixels of a rendered (or filmed) mouth a
 threshold, so the two differ by a near-constant measurement bias. This script renders smooth-damage runs
 of the presets (coarse mesh, the fitting's 1 s muscle ramp and the presets' 0.25 s ramp), extracts their
 curves with ``analysis.extract`` on the natural box and fits, per metric, ``measured ≈ a · soft + b`` over
-the frames where both see exactly one opening. The result is ``fitting.objective.MEASUREMENT`` (a print
-at the end in that form).
+the frames where both see exactly one opening, and prints the median pixel differences that
+``fitting.measurement.MEASUREMENT_INSET_PX`` holds.
 
-Run by hand: ``.venv/bin/python benchmarks/calibrate_soft_metrics.py`` (~3 min on 2 cores).
+Run by hand: ``.venv/bin/python benchmarks/calibrate_soft_metrics.py`` (~3 min on 2 cores);
+``--quick``: one short run at one size (checks that the script runs).
 """
 
 from __future__ import annotations
@@ -22,18 +23,14 @@ import numpy as np
 
 sys.path.insert(0, ".")
 from analysis import extract  # noqa: E402
-from jaxlips.mesh import mouth_mesh  # noqa: E402
-from jaxlips.render import Camera, MouthOutline, natural_box, profile_metrics, render_frames  # noqa: E402
-from jaxlips.scene import simulate  # noqa: E402
-from fitting.objective import fit_scene  # noqa: E402
+from fitting import fit_scene  # noqa: E402
+from jaxlips import Camera, MouthOutline, mouth_mesh, natural_box, profile_metrics, render_frames, simulate  # noqa: E402
 
 METRICS = ("area", "width", "height")
 
 
 def pairs(mesh, outline, scene, duration, fps, mouth_px):
-    tr = simulate(scene, duration)
-    pos = np.concatenate([mesh.nodes[None], mesh.nodes[None] + np.asarray(tr.u)])
-    dam = np.concatenate([np.asarray(scene.initial_damage)[None], np.asarray(tr.damage)])
+    pos, dam, _ = simulate(scene, duration).with_rest()
     cam = Camera.around_mouth(mesh, mouth_px)
     box = natural_box(mesh, cam)
     frames = list(render_frames(mesh, pos, dam, cam))
@@ -56,9 +53,12 @@ def main():
         ("nonsticky", 1.0, {}, 0.6),
         ("double", 1.0, {}, 0.8),
     ]
+    sizes = (240, 480)
+    if "--quick" in sys.argv[1:]:
+        runs, sizes = [("single", 0.25, {}, 0.4)], (240,)
     data = {m: ([], []) for m in METRICS}
     px_diff = {m: [] for m in METRICS}  # measured − soft in processing pixels (area: per unit width)
-    for px in (240, 480):
+    for px in sizes:
         for name, rise, kw, dur in runs:
             t0 = time.perf_counter()
             scene = fit_scene(name, mesh, fps=fps, rise=rise, **kw)

@@ -1,4 +1,4 @@
-"""The procedural mouth mesh (jaxlips.mesh) and its exporters (jaxlips.io.export)."""
+"""The procedural mouth mesh (jaxlips.lips.mesh) and its exporters (jaxlips.io.export)."""
 
 from __future__ import annotations
 
@@ -6,21 +6,19 @@ import meshio
 import numpy as np
 import pytest
 
-from jaxlips.hexahedra import hex_geometry
-from jaxlips.io import read_niftysim
+from jaxlips import LipMesh, critical_time_step, mouth_mesh, read_niftysim, simulate_model
+from jaxlips.fem.hexahedra import hex_geometry
 from jaxlips.io.export import DispConstraint, mouth_to_niftysim, write_niftysim, write_obj, write_vtu
-from jaxlips.mesh import (
+from jaxlips.lips.mesh import (
     LOWER_LIP,
+    RESOLUTIONS,
     SALIVA,
     SKIN,
     TISSUE,
     UPPER_LIP,
-    LipMesh,
     Resolution,
     boundary_faces,
-    mouth_mesh,
 )
-from jaxlips.tled import critical_time_step, simulate
 
 LEVELS = ("coarse", "medium", "paper")
 
@@ -293,9 +291,32 @@ def test_front_faces(meshes, level):
     n_m = len(m.upper_contour) - 1
     void = (n_m - len(np.unique(m.saliva_column))) * m.mouth_width / n_m * m.saliva_thickness
     np.testing.assert_allclose(area, m.width * m.height - void, rtol=1e-12)
-    # exactly one front face per (column, row) that has elements
-    all_faces, _ = boundary_faces(m.elements)
-    assert len(f) <= len(all_faces)
+    # exactly one front face per (column, row) that has elements: bin each face's and each element's
+    # centre into the grid's x and y lines; the faces' cells are all distinct and are exactly the cells
+    # holding an element, and each face belongs to the front-most element (largest layer) of its cell
+    def cell(xy):
+        i = np.searchsorted(m.x_lines, xy[:, 0]) - 1
+        j = np.searchsorted(m.y_lines, xy[:, 1]) - 1
+        return i * len(m.y_lines) + j
+
+    nx, ny, nz = m.grid_shape
+    face_cell = cell(xy.mean(1))
+    element_centre = m.nodes[m.elements].mean(1)
+    element_cell = cell(element_centre[:, :2])
+    assert len(np.unique(face_cell)) == len(f)  # no (column, row) has two front faces
+    np.testing.assert_array_equal(np.sort(face_cell), np.unique(element_cell))  # and none has none
+    n_m = len(m.upper_contour) - 1
+    assert len(f) == nx * ny - (n_m - len(np.unique(m.saliva_column)))  # the void slit cells have none
+    frontmost = {}
+    for e, c in enumerate(element_cell):
+        if c not in frontmost or element_centre[e, 2] > element_centre[frontmost[c], 2]:
+            frontmost[c] = e
+    np.testing.assert_array_equal(m.front_face_element, [frontmost[c] for c in face_cell])
+    # each front face is a boundary face of its element (the +z face, nodes 4-7)
+    all_faces, owner = boundary_faces(m.elements)
+    boundary = {tuple(sorted(q)) for q in all_faces}
+    assert all(tuple(sorted(q)) in boundary for q in f)
+    assert np.all(np.sort(f, 1) == np.sort(m.elements[m.front_face_element][:, 4:], 1))
 
 
 def test_immutable(coarse):
@@ -303,7 +324,32 @@ def test_immutable(coarse):
         coarse.nodes[0, 0] = 1.0
     with pytest.raises(AttributeError):
         coarse.nodes = coarse.nodes  # frozen dataclass
-    assert "284 hexahedra" in coarse.summary() and "saliva" in coarse.summary()
+    # the counts the summary states, derived from the named resolution's grid: every cell, less the
+    # unglued (void) cells of the slit row, one per unglued mouth column and layer
+    res = RESOLUTIONS["coarse"]
+    nx, ny, nz = res.grid_shape
+    assert coarse.grid_shape == (nx, ny, nz)
+    n_cols = len(np.unique(coarse.saliva_column))
+    n_elements = nx * ny * nz - (res.mouth_columns - n_cols) * nz
+    n_saliva = n_cols * nz
+    assert coarse.num_elements == n_elements and len(coarse.saliva_elements) == n_saliva
+    assert coarse.num_nodes == (nx + 1) * (ny + 1) * (nz + 1)
+    text = coarse.summary()
+    assert f"LipMesh: {n_elements} hexahedra ({n_elements - n_saliva} tissue, {n_saliva} saliva)" in text
+    assert f"grid {nx} x {ny} x {nz} cells" in text and f"saliva: {n_cols} columns x {nz} layers" in text
+
+
+def test_equality_and_hash_are_by_geometry(coarse):
+    again = mouth_mesh("coarse")
+    assert again is not coarse and again == coarse and hash(again) == hash(coarse)
+    assert again.fingerprint() == coarse.fingerprint()
+    assert len({coarse, again}) == 1  # usable as a dict key / static field: one entry for equal meshes
+    medium = mouth_mesh("medium")
+    assert medium != coarse and hash(medium) != hash(coarse)
+    # the same grid with another geometry is another mesh too
+    other = mouth_mesh("coarse", lip_bulge=coarse.lip_bulge * 0.5)
+    assert other.grid_shape == coarse.grid_shape and other != coarse and hash(other) != hash(coarse)
+    assert coarse != "coarse" and coarse != coarse.nodes
 
 
 def test_lip_inner_nodes(coarse):
@@ -407,7 +453,7 @@ def test_niftysim_tissue_only_roundtrip_and_run(coarse, tmp_path):
     assert disp.shape == (1, 3, coarse.num_nodes) and model.constraints == ["Fix", "Disp"]
     np.testing.assert_allclose(disp[0, 1, up], 5e-4)
     np.testing.assert_allclose(disp[0, 1, lo], -5e-4)
-    traj = simulate(model.to_tled(), 20)
+    traj = simulate_model(model.to_tled(), 20)
     u = np.asarray(traj.u_final)
     assert np.all(np.isfinite(u))
     np.testing.assert_array_equal(u[coarse.fixed_nodes], 0.0)

@@ -5,8 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from jaxlips.io import read_niftysim
-from jaxlips.tled import internal_force, lumped_mass, simulate
+from jaxlips import internal_force, lumped_mass, read_niftysim, simulate_model
 
 MODELS = ["single_hex_guide", "single_hex_uniaxial", "cubehex10", "block_compress"]
 
@@ -58,7 +57,7 @@ def test_internal_force_at_saved_frames(shared, name):
 def test_final_displacements(shared, name):
     nifty, model = _load(shared, name)
     ref = _out(shared, name, "U_final")
-    traj = simulate(model)  # NiftySim's N + 1 updates
+    traj = simulate_model(model)  # NiftySim's N + 1 updates
     assert int(traj.first_nonfinite_step) == -1
     u = np.asarray(traj.u_final)
     scale = np.abs(ref[:, 1:]).max()
@@ -70,7 +69,7 @@ def test_native_output_files_agree(shared):
     nifty, model = _load(shared, "single_hex_uniaxial")
     native = np.loadtxt(shared("reference", "niftysim", "outputs", "single_hex_uniaxial_native_U.txt"), ndmin=2)
     freq = 10
-    traj = simulate(model, nifty.num_updates, save_every=1)
+    traj = simulate_model(model, nifty.num_updates, save_every=1)
     u_all = np.asarray(traj.u)  # after update k+1 at index k
     n_cols = native.shape[1]
     ours = np.stack([u_all[(j + 1) * freq].reshape(-1) for j in range(n_cols)], axis=1)
@@ -79,7 +78,7 @@ def test_native_output_files_agree(shared):
 
 def test_float32_run_reproduces_reference(shared):
     nifty = read_niftysim(shared("reference", "niftysim", "models", "cubehex10.xml"))
-    u = np.asarray(simulate(nifty.to_tled(dtype=np.float32)).u_final)
+    u = np.asarray(simulate_model(nifty.to_tled(dtype=np.float32)).u_final)
     assert u.dtype == np.float32
     ref = _out(shared, "cubehex10", "U_final")[:, 1:]
     assert np.abs(u - ref).max() < 2e-4 * np.abs(ref).max()

@@ -8,10 +8,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxlips.mesh import mouth_mesh
-from jaxlips.render import (
+from jaxlips import (
     Camera,
     MouthOutline,
+    mouth_mesh,
     natural_box,
     profile_metrics,
     raster_mask,

@@ -1,6 +1,6 @@
 """The time step set by the tissue: the slit row's selective mass scaling against the reference.
 
-The ``"scaled"`` formulation (:mod:`jaxlips.slit_inertia`) adds inertia to the relative motion of the
+The ``"scaled"`` formulation (:mod:`jaxlips.lips.slit_inertia`) adds inertia to the relative motion of the
 slit row's node pairs only. Checked here: the mass matrix keeps every translation's mass; the 2×2
 closed-form update is the exact solve; the power-iteration stable steps of the table; the default
 steps; stability over the corners of the fit's parameter range; agreement with the reference
@@ -17,14 +17,24 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxlips.mesh import mouth_mesh
-from jaxlips.scenarios import add_parser, broken_time, scenario_scene, soft_curves, with_rest
-from jaxlips.scene import (
-    DEFAULT_DT, STABLE_DT, count_openings, default_time_step, frame_time_step, make_scene, open_segments, simulate,
+from fitting import soft_curves
+from jaxlips import (
+    count_openings,
+    frame_time_step,
+    lumped_mass,
+    make_scene,
+    mouth_mesh,
+    open_segments,
+    scenario_scene,
+    simulate,
     stable_time_step,
 )
-from jaxlips.slit_inertia import apply_mass, correct_update, solve_mass
-from jaxlips.tled import lumped_mass
+from jaxlips.cli.simulate import add_parser
+from jaxlips.fem.integrator import central_difference_coefficients
+from jaxlips.lips.mesh import RESOLUTIONS
+from jaxlips.lips.presets import broken_time
+from jaxlips.lips.slit_inertia import apply_mass, correct_update, solve_mass
+from jaxlips.lips.timestep import DEFAULT_DT, REFERENCE_DT, STABLE_DT, default_time_step
 
 
 @pytest.fixture(scope="module")
@@ -42,7 +52,10 @@ def test_pairs_join_each_lower_node_to_the_node_above(coarse):
     np.testing.assert_array_equal(coarse.nodes[pairs[:, 1], [0]], coarse.nodes[pairs[:, 0], [0]])
     assert set(coarse.saliva_elements) <= set(slit)
     extra = np.setdiff1d(slit, coarse.saliva_elements)
-    assert len(extra) == 4 and np.all(np.abs(coarse.nodes[coarse.elements[extra]][..., 0]).min(1) >= 0.025 - 1e-12)
+    # the rest of the slit row is its tissue beyond the corners: side columns on both sides, every layer
+    _, _, nz = coarse.grid_shape
+    assert len(extra) == 2 * RESOLUTIONS["coarse"].side_columns * nz
+    assert np.all(np.abs(coarse.nodes[coarse.elements[extra]][..., 0]).min(1) >= coarse.mouth_width / 2 - 1e-12)
     assert pair_of.shape == (len(slit), 4) and pair_of.max() == len(pairs) - 1
 
 
@@ -74,6 +87,8 @@ def test_closed_form_update_solves_the_block_system(coarse):
     a = 1.0 / (mass / dt**2 + alpha * mass / (2 * dt))
     b = 2.0 * mass * a / dt**2
     c = alpha * mass * a / (2 * dt) - b / 2
+    for mine, integrator in zip((a, b, c), central_difference_coefficients(mass, alpha, dt)):
+        np.testing.assert_allclose(integrator, mine, rtol=1e-14)
     lumped = a * rhs + b * u + c * u_prev
     u_next = correct_update(scene.inertia, beta, lumped, u, u_prev, a, dt)
     m = lambda v: apply_mass(scene.inertia, beta, mass, v)  # noqa: E731
@@ -125,7 +140,7 @@ def test_stable_over_the_corners_of_the_parameter_range(coarse):
 
     @jax.jit
     def run(p):
-        s = base.with_params(glue_scale=p[0] / 0.08, evaporation_rate=p[1], muscle_gain=p[2], lambda_max=p[3])
+        s = base.with_parameters(glue_strength=p[0], evaporation_rate=p[1], muscle_gain=p[2], lambda_max=p[3])
         tr = simulate(s, n_frames=48, check_finite=False)
         return tr.u, tr.first_nonfinite_step
 
@@ -150,6 +165,9 @@ def test_paper_mesh_is_stable_at_the_strongest_pull():
 
 # ---------------------------------------------------------------- against the reference (float64)
 
+#: frames compared with the reference: 0.4 s at 60 fps, through every preset's breaking and opening
+REFERENCE_FRAMES = 24
+
 
 @pytest.fixture(scope="module")
 def pairs_of_runs(coarse):
@@ -158,7 +176,7 @@ def pairs_of_runs(coarse):
         for form in ("reference", "scaled"):
             for hard in (True, False):
                 scene, _ = scenario_scene(name, coarse, dtype=jnp.float64, formulation=form, hard=hard)
-                tr = simulate(scene, n_frames=24)
+                tr = simulate(scene, n_frames=REFERENCE_FRAMES)
                 out[name, form, hard] = (scene, jax.tree.map(np.asarray, tr))
     return out
 
@@ -181,8 +199,7 @@ def test_hard_switch_zipper_matches_the_reference(pairs_of_runs, name):
 
 
 def _curves(mesh, scene, tr):
-    pos, dam, t = with_rest(mesh, tr.u, tr.damage, np.asarray(scene.initial_damage), tr.time)
-    return soft_curves(mesh, pos, dam, t)
+    return soft_curves(mesh, *tr.with_rest())
 
 
 #: Largest per-frame difference of the soft curves (width, height over W; area over W²), scaled
@@ -217,7 +234,11 @@ def test_simulate_records_its_formulation_and_step(tmp_path, reference):
     assert args.func(args) == 0
     summary = json.loads((tmp_path / "single.json").read_text())
     assert summary["formulation"] == ("reference" if reference else "scaled")
-    assert summary["dt"] == pytest.approx(1 / 60 / 1667 if reference else 1 / 60 / 88, rel=1e-9)
+    dt, steps = frame_time_step(60.0, REFERENCE_DT if reference else DEFAULT_DT["coarse"])
+    assert summary["dt"] == pytest.approx(dt, rel=1e-9) and summary["steps_per_frame"] == steps
+    # the step is the largest one below the formulation's limit that divides the 60 fps frame period
+    assert steps == int(np.ceil((1 / 60) / (REFERENCE_DT if reference else DEFAULT_DT["coarse"]) - 1e-9))
+    assert dt == pytest.approx(1 / 60 / steps, rel=1e-12)
     assert summary["stable_dt_estimate"] == STABLE_DT[summary["formulation"]]["coarse"]
     for key in ("saliva_broken_frame", "max_opening_per_frame", "wall_time_s", "steps_per_frame"):
         assert key in summary

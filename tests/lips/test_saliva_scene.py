@@ -1,6 +1,6 @@
 """The sticky-lip model: saliva breaking, moisture, muscles, scenes and the paper's presets.
 
-Coarse mesh (284 elements), short runs. Scenario behaviour in float32 (as the CLI runs), gradients
+Coarse mesh, short runs. Scenario behaviour in float32 (as the CLI runs), gradients
 in float64 against central finite differences.
 """
 
@@ -13,12 +13,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxlips.mesh import mouth_mesh
-from jaxlips.moisture import Moisture, moisture_at, stickiness
-from jaxlips.muscles import activation, default_muscles, muscle_weights, Muscle
-from jaxlips.saliva import break_threshold, central_patch_glue, damage_update, glue_field, layer_stretch, uniform_glue
-from jaxlips.scenarios import SCENARIOS, add_parser, broken_time, run_scenario, scenario_scene
-from jaxlips.scene import OPEN_THRESHOLD, count_openings, frame_time_step, make_scene, open_segments, simulate
+from jaxlips import count_openings, frame_time_step, mouth_mesh, open_segments, scenario_scene, simulate
+from jaxlips.cli.simulate import add_parser
+from jaxlips.lips.constants import GLUE_STRENGTH, PATCH_GLUE_STRENGTH, VISIBLE_GAP
+from jaxlips.lips.moisture import Moisture, moisture_at, stickiness
+from jaxlips.lips.muscles import Muscle, activation, default_muscles, muscle_weights
+from jaxlips.lips.saliva import break_threshold, central_patch, damage_update, glue_pattern, layer_stretch
 
 
 @pytest.fixture(scope="module")
@@ -27,7 +27,7 @@ def coarse():
 
 
 def _open(gap):
-    return np.asarray(gap) > OPEN_THRESHOLD
+    return np.asarray(gap) > VISIBLE_GAP
 
 
 def _intervals(row):
@@ -105,14 +105,21 @@ def test_layer_stretch_is_norm_of_F_N_and_has_finite_gradient_at_zero():
 
 def test_glue_fields(coarse):
     s = len(coarse.saliva_elements)
-    np.testing.assert_array_equal(uniform_glue(coarse), np.full(s, 0.08))
-    g = central_patch_glue(coarse)
+    np.testing.assert_array_equal(glue_pattern(coarse), np.ones(s))
+    np.testing.assert_array_equal(glue_pattern(coarse, "uniform"), np.ones(s))
+    g = GLUE_STRENGTH * glue_pattern(coarse, "central")
     x = coarse.saliva_position
-    assert set(np.unique(g)) == {0.08, 0.18}
-    assert np.all(np.abs(x[g == 0.18]) < np.abs(x[g == 0.08]).min())
-    np.testing.assert_array_equal(glue_field(coarse, np.arange(s) * 0.01), np.arange(s) * 0.01)
+    np.testing.assert_allclose(np.unique(g), [0.08, 0.18], rtol=1e-12)
+    patch = central_patch(coarse)
+    assert patch.any() and not patch.all()
+    np.testing.assert_allclose(g[patch], PATCH_GLUE_STRENGTH, rtol=1e-12)
+    np.testing.assert_allclose(g[~patch], GLUE_STRENGTH, rtol=1e-12)
+    assert np.all(np.abs(x[patch]) < np.abs(x[~patch]).min())
+    np.testing.assert_array_equal(glue_pattern(coarse, np.arange(s) * 0.01), np.arange(s) * 0.01)
     with pytest.raises(ValueError):
-        glue_field(coarse, np.ones(s + 1))
+        glue_pattern(coarse, np.ones(s + 1))
+    with pytest.raises(ValueError):
+        glue_pattern(coarse, "patchy")
 
 
 def test_muscles_pull_upper_lip_up_lower_lip_down(coarse):
@@ -174,8 +181,8 @@ def test_intact_layer_holds_broken_layer_separates(coarse):
     freed, _ = scenario_scene("nonsticky", coarse)
     g_held = np.asarray(simulate(held, 0.2).gap)
     g_free = np.asarray(simulate(freed, 0.2).gap)
-    assert g_held.max() < 0.25 * OPEN_THRESHOLD
-    assert g_free[-1].max() > 20 * OPEN_THRESHOLD
+    assert g_held.max() < 0.25 * VISIBLE_GAP
+    assert g_free[-1].max() > 20 * VISIBLE_GAP
 
 
 def test_evaporation_opens_earlier(coarse):
@@ -192,7 +199,8 @@ def test_hard_run_moisture_is_exact(coarse):
     scene, _ = scenario_scene("single", coarse, evaporation_rate=4000.0)  # presets: hard switch
     tr = simulate(scene, 3 / 60)
     t = np.asarray(tr.time)
-    np.testing.assert_allclose(np.asarray(tr.moisture), np.maximum(100.0 - 4000.0 * t, 0.0)[:, None] * np.ones((1, 24)), rtol=1e-6, atol=0)
+    s = len(coarse.saliva_elements)
+    np.testing.assert_allclose(np.asarray(tr.moisture), np.maximum(100.0 - 4000.0 * t, 0.0)[:, None] * np.ones((1, s)), rtol=1e-6, atol=0)
     d = np.asarray(tr.damage)
     assert set(np.unique(d)) <= {0.0, 1.0}
 
@@ -210,9 +218,12 @@ def test_jvp_matches_central_differences(coarse):
     frames = np.array((8, 10, 12))
     n = int(frames.max()) + 1
 
+    g0 = float(base.glue_strength)
+    assert g0 == GLUE_STRENGTH
+
     @jax.jit
     def measure(glue_scale, phi, lam_max):
-        s = base.with_params(glue_scale=glue_scale, evaporation_rate=phi, lambda_max=lam_max)
+        s = base.with_parameters(glue_strength=g0 * glue_scale, evaporation_rate=phi, lambda_max=lam_max)
         gap = simulate(s, n_frames=n).gap
         return gap[frames].sum(axis=1)
 
@@ -237,7 +248,7 @@ def test_jvp_matches_central_differences(coarse):
 # ---------------------------------------------------------------- CLI
 
 
-def test_simulate_command_writes_npz_and_summary(tmp_path):
+def test_simulate_command_writes_npz_and_summary(coarse, tmp_path):
     import argparse
 
     parser = argparse.ArgumentParser()
@@ -248,10 +259,13 @@ def test_simulate_command_writes_npz_and_summary(tmp_path):
          "--glue-strength", "0.1", "--lambda-max", "1.5", "--evaporation-rate", "1", "--initial-moisture", "90"]
     )
     assert args.func(args) == 0
+    # exactly the two outputs: no temporary file left beside them (the atomic writer's .NAME.XXXX.npz)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["single.json", "single.npz"]
     data = np.load(tmp_path / "single.npz")
-    assert data["positions"].shape == (3, 510, 3) and data["damage"].shape == (3, 24)
+    frames = round(0.05 * 60.0)  # --duration at the default 60 fps
+    n_saliva = len(coarse.saliva_elements)
+    assert data["positions"].shape == (frames, coarse.num_nodes, 3) and data["damage"].shape == (frames, n_saliva)
     summary = json.loads((tmp_path / "single.json").read_text())
-    assert summary["frames"] == 3 and summary["parameters"]["glue_strength"] == 0.1
+    assert summary["frames"] == frames and summary["parameters"]["glue_strength"] == 0.1
     assert summary["parameters"]["lambda_max"] == 1.5 and summary["parameters"]["initial_moisture"] == 90
-    assert summary["mouth_width"] == pytest.approx(0.05) and len(summary["saliva_broken_frame"]) == 24
-    assert not list(tmp_path.glob(".*"))  # no temporary file left (the atomic writer makes .NAME.*)
+    assert summary["mouth_width"] == pytest.approx(coarse.mouth_width) and len(summary["saliva_broken_frame"]) == n_saliva

@@ -5,9 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from jaxlips import ModelFileError
+from jaxlips import ModelFileError, read_niftysim
 from jaxlips.cli import main
-from jaxlips.io import read_niftysim
 
 CUBE = "\n".join(" ".join(str(v) for v in row) for row in [
     [0, 0, 0], [0.1, 0, 0], [0.1, 0.1, 0], [0, 0.1, 0], [0, 0, 0.1], [0.1, 0, 0.1], [0.1, 0.1, 0.1], [0, 0.1, 0.1]])
@@ -105,7 +104,7 @@ def test_cli_writes_final_displacements(shared, tmp_path, capsys):
 
 
 def test_compare_says_when_the_result_differs(shared, tmp_path):
-    from jaxlips.io.niftysim_command import agreement_line
+    from jaxlips.cli.niftysim import agreement_line
 
     ref = shared("reference", "niftysim", "outputs", "single_hex_uniaxial_U_final.txt")
     u = np.loadtxt(ref, comments="#")[:, 1:]

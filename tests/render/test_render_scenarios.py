@@ -12,10 +12,19 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxlips.mesh import mouth_mesh
-from jaxlips.render import VISIBLE_GAP, Camera, MouthOutline, natural_box, profile_metrics, raster_metrics, render_frames, write_video
-from jaxlips.scenarios import scenario_scene
-from jaxlips.scene import simulate
+from jaxlips import (
+    Camera,
+    MouthOutline,
+    mouth_mesh,
+    natural_box,
+    profile_metrics,
+    raster_metrics,
+    render_frames,
+    scenario_scene,
+    simulate,
+    write_video,
+)
+from jaxlips.lips.constants import VISIBLE_GAP
 
 FPS = 60.0
 DURATION = 0.35  # 21 simulated frames + the rest frame
@@ -40,9 +49,7 @@ def runs(mesh):
     out = {}
     for name in ("nonsticky", "single", "double"):
         scene, _ = scenario_scene(name, mesh, fps=FPS, dtype=jnp.float64)  # hard switch (preset)
-        tr = simulate(scene, DURATION)
-        pos = np.concatenate([mesh.nodes[None], mesh.nodes[None] + np.asarray(tr.u)])
-        dam = np.concatenate([np.asarray(scene.initial_damage)[None], np.asarray(tr.damage)])
+        pos, dam, _ = simulate(scene, DURATION).with_rest()
         out[name] = (pos, dam)
     return out
 
@@ -108,12 +115,12 @@ def resolved_frames(outline, pos, dam, curves, pixel):
     others an opening's tapering ends, where the gap is within a kernel of what the blur still
     shows, are long compared with the tolerance on the width, or the opening is near the speck
     filter: the transition frames. A frame with no opening is resolved when its free lips are
-    parted by less than half the way from the rest gap to ``visible_gap`` (a slit between that and
-    ``visible_gap``, 0.35-0.4 mm, is closed to the soft model but shows through the MP4 codec)."""
+    parted by at most ``closed_limit`` (a slit below ``visible_gap`` is closed to the soft model,
+    but one wide enough to darken a work pixel would show in the analysis)."""
     kernel_m = curves.info["kernel"] * curves.info["shrink_factor"] * pixel
     min_area = curves.info["min_area_px"] / (curves.mouth_width_px / curves.info["shrink_factor"]) ** 2
     w2 = outline.mouth_width**2
-    closed_limit = outline.rest_gap + 0.5 * (4e-4 - outline.rest_gap)
+    closed_limit = closed_gap_limit(outline, curves, pixel)
     ok = []
     for runs, free_gap in openings(outline, pos, dam):
         if runs:
@@ -123,10 +130,48 @@ def resolved_frames(outline, pos, dam, curves, pixel):
     return np.array(ok)
 
 
+def closed_gap_limit(outline, curves, pixel):
+    """The largest gap (m) between free lips that the analysis still reads as closed: the analysis
+    takes the lips at rest (the rest gap, ``outline.rest_gap``) as its closed line, and a parting
+    beyond it narrower than half a work pixel (``shrink_factor`` rendered pixels of ``pixel`` m)
+    cannot make a work pixel more cavity than lip."""
+    return outline.rest_gap + 0.5 * curves.info["shrink_factor"] * pixel
+
+
+def transition_frames(mesh, pos, dam, curves, pixel):
+    """The frames the comparison has to leave out, computed on the mesh's contour nodes (not the
+    outline's sub-sampled profile that ``resolved_frames`` reads): a contour segment is free when
+    every saliva element of its column is broken (damage >= 0.5, or no saliva), its gap the larger
+    of its two end nodes'. A frame is a transition frame when some opening (a run of free segments
+    with gap > VISIBLE_GAP) is less than RESOLVED_KERNELS median kernels high, or when no segment is
+    open but the free lips are parted beyond ``closed_gap_limit``."""
+    kernel_m = curves.info["kernel"] * curves.info["shrink_factor"] * pixel
+    limit = closed_gap_limit(MouthOutline.of(mesh), curves, pixel)
+    n_seg = len(mesh.upper_contour) - 1
+    out = []
+    for f, (x, d) in enumerate(zip(pos, dam)):
+        g = x[mesh.upper_contour, 1] - x[mesh.lower_contour, 1]
+        seg_gap = np.maximum(g[:-1], g[1:])
+        held = np.zeros(n_seg, bool)
+        np.logical_or.at(held, mesh.saliva_column, d < 0.5)
+        free = ~held
+        is_open = free & (seg_gap > VISIBLE_GAP)
+        heights, cur = [], None
+        for c, o in enumerate(list(is_open) + [False]):
+            if o and cur is None:
+                cur = c
+            elif not o and cur is not None:
+                heights.append(seg_gap[cur:c].max())
+                cur = None
+        if heights:
+            if min(heights) < RESOLVED_KERNELS * kernel_m:
+                out.append(f)
+        elif free.any() and seg_gap[free].max() > limit:
+            out.append(f)
+    return out
+
+
 # ---------------------------------------------------------------- hard render vs soft metrics
-
-
-EXPECTED_EXCLUDED = {"nonsticky": [1, 2, 3], "single": [], "double": []}
 
 
 @pytest.mark.parametrize("name", ["nonsticky", "single", "double"])
@@ -142,7 +187,7 @@ def test_rendered_video_analysis_agrees_with_the_soft_metrics(mesh, outline, run
     np.testing.assert_array_less(np.abs(pm["height"] - c.height), 0.02)
     # resolved frames: count equal and width within 2 % of W
     ok = resolved_frames(outline, pos, dam, c, cam.pixel)
-    assert np.flatnonzero(~ok).tolist() == EXPECTED_EXCLUDED[name]
+    assert np.flatnonzero(~ok).tolist() == transition_frames(mesh, pos, dam, c, cam.pixel)
     np.testing.assert_array_equal(pm["count"][ok], c.count[ok])
     np.testing.assert_array_less(np.abs(pm["width"] - c.width)[ok], 0.02)
     assert c.count.max() >= 1 and (c.count[ok] > 0).sum() >= 10  # the comparison covers open frames
@@ -226,7 +271,7 @@ CURVE_FRAMES = np.array((9, 10, 12))  # through the break: the centre opens at ~
 
 
 def metric_curves(base, outline, glue_scale, phi):
-    s = base.with_params(glue_scale=glue_scale, evaporation_rate=phi)
+    s = base.with_parameters(glue_strength=base.glue_strength * glue_scale, evaporation_rate=phi)
     tr = simulate(s, n_frames=int(CURVE_FRAMES.max()) + 1)
     x = tr.nodes[None] + tr.u[CURVE_FRAMES]
     m = jax.vmap(lambda xx, dd: profile_metrics(outline, xx, dd))(x, tr.damage[CURVE_FRAMES])

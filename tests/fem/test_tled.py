@@ -8,19 +8,23 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxlips import MeshError, SimulationError, UnstableTimeStepError
-from jaxlips.hexahedra import XI
-from jaxlips.loads import LoadShape, load_amplitude
-from jaxlips.materials import neo_hookean_pk1, neo_hookean_pk2
-from jaxlips.tled import (
+from jaxlips import (
     BoundaryConditions,
-    deformation_gradient,
+    LoadShape,
+    MeshError,
+    SimulationError,
+    UnstableTimeStepError,
     internal_force,
     lumped_mass,
     make_model,
-    simulate,
+    simulate_model,
     strain_energy,
 )
+from jaxlips.fem.hexahedra import XI
+from jaxlips.fem.integrator import central_difference, central_difference_coefficients, rollout
+from jaxlips.fem.kernels import deformation_gradient
+from jaxlips.fem.loads import load_amplitude
+from jaxlips.fem.materials import neo_hookean_pk1, neo_hookean_pk2
 
 
 def block(nx, ny, nz, h=0.01, jitter=0.0, seed=0):
@@ -115,7 +119,7 @@ def test_energy_conserved_without_damping_and_decays_with_it(damping):
                        dtype=np.float64)
     u0 = np.zeros_like(nodes)
     u0[:, 0] = 2e-4 * (nodes[:, 2] / nodes[:, 2].max()) ** 2  # bend the free top sideways, release at rest
-    traj = simulate(model, 6000, save_every=1, u0=u0)
+    traj = simulate_model(model, 6000, save_every=1, u0=u0)
     e = _energy(model, lumped_mass(model), traj)[::50]
     e0 = float(strain_energy(model, u0))
     if damping == 0:
@@ -167,7 +171,7 @@ def test_jvp_matches_central_differences(pulled_block, param):
 
     def scalar(s):
         model = eqx.tree_at(where, pulled_block, base * s)
-        return jnp.sum(weights * simulate(model, 400).u_final)
+        return jnp.sum(weights * simulate_model(model, 400).u_final)
 
     jvp, fd = _jvp_fd(scalar, 1.0)
     assert abs(jvp) > 0
@@ -181,8 +185,8 @@ def test_saved_frames():
                                        np.tile(nodes[:, 2] < 1e-9, (3, 1))))
     u0 = np.zeros_like(nodes)
     u0[:, 0] = 1e-4 * nodes[:, 2] / nodes[:, 2].max()
-    every = simulate(model, 30, save_every=1, u0=u0)
-    some = simulate(model, 31, save_every=10, u0=u0)
+    every = simulate_model(model, 30, save_every=1, u0=u0)
+    some = simulate_model(model, 31, save_every=10, u0=u0)
     assert every.u.shape == (30, len(nodes), 3) and some.u.shape == (3, len(nodes), 3)
     assert np.array_equal(np.asarray(some.steps), [10, 20, 30])
     assert np.allclose(np.asarray(some.u), np.asarray(every.u)[[9, 19, 29]])
@@ -204,6 +208,127 @@ def test_gather_and_scatter_assembly_agree():
     f = [np.asarray(internal_force(make_model(nodes, conn, mu=1e3, bulk=5e4, density=1e3, dt=1e-4,
                                               dtype=np.float64, assembly=a), u)) for a in ("gather", "scatter")]
     assert np.allclose(f[0], f[1], rtol=1e-12, atol=1e-15)
+
+
+# ---- the one integrator (jaxlips.fem.integrator), on a damped mass-spring
+
+
+def _oscillator(dt, *, m=2.0e-3, k=5.0, alpha=3.0, u0=(1e-3, -2e-3, 5e-4)):
+    """One node (a (3, 1) displacement) on a linear spring k, mass m, mass damping α: m ü + α m u̇ + k u = 0."""
+    mass = jnp.full((1,), m)
+    u0 = jnp.asarray(u0, jnp.float64)[:, None]
+
+    def force(u, aux, n):
+        return -k * u, aux
+
+    init, step = central_difference(force, mass, alpha, dt)
+    return init, step, u0, (m, k, alpha)
+
+
+def _run_steps(step, state, n):
+    out = [state.u]
+    for i in range(n):
+        state = step(state, jnp.asarray(i, jnp.int32))
+        out.append(state.u)
+    return state, np.stack([np.asarray(o) for o in out])  # (n + 1, 3, 1), u⁰ first
+
+
+def test_central_difference_is_the_closed_form_recurrence():
+    """u⁺ = A(−k u) + B u + C u⁻ is a linear recurrence: u_n = c₁ r₁ⁿ + c₂ r₂ⁿ with r the roots of
+    r² − (B − kA) r − C = 0, fixed by u₀ and u₋₁ = u₀ (init starts at rest). A, B, C by hand."""
+    dt, n = 1e-3, 400
+    init, step, u0, (m, k, alpha) = _oscillator(dt)
+    a = 1.0 / (m / dt**2 + alpha * m / (2 * dt))
+    b, c = 2 * m * a / dt**2, alpha * m * a / (2 * dt) - m * a / dt**2
+    assert np.allclose(np.asarray(central_difference_coefficients(jnp.asarray([m]), alpha, dt)), [[a], [b], [c]],
+                       rtol=1e-14)
+    r1, r2 = np.roots([1.0, -(b - k * a), -c])
+    # u_{-1} = c1/r1 + c2/r2 = u0 and u_0 = c1 + c2
+    c1 = (1 / r2 - 1) / (1 / r2 - 1 / r1)
+    c2 = 1 - c1
+    steps = np.arange(n + 1)
+    closed = np.real(c1 * r1**steps + c2 * r2**steps)[:, None, None] * np.asarray(u0)[None]
+    state, u = _run_steps(step, init(u0), n)
+    assert np.abs(u - closed).max() < 1e-12 * np.abs(np.asarray(u0)).max()
+    assert int(state.bad) == -1
+    assert np.array_equal(np.asarray(state.u_prev), u[-2])
+
+
+def test_central_difference_converges_to_the_damped_oscillator_at_second_order():
+    """Against u(t) = e^{−αt/2}(a cos ω_d t + b sin ω_d t), ω_d² = k/m − α²/4, through u(0) = u(−Δt) = u₀
+    (the integrator's rest start): the error over 3 periods falls 4× per halved Δt (central differences
+    are second order) and stays below (ω Δt)² · ω t (the scheme's phase error is (ωΔt)²/24 per radian)."""
+    init, step, u0, (m, k, alpha) = _oscillator(1.0)
+    omega = np.sqrt(k / m)
+    wd = np.sqrt(k / m - alpha**2 / 4)
+    t_end = 3 * 2 * np.pi / wd
+    errors = []
+    for dt in (0.02 / omega, 0.01 / omega):
+        n = int(round(t_end / dt))
+        init, step, u0, _ = _oscillator(dt)
+        _, u = _run_steps(step, init(u0), n)
+        # fit b so that u(−Δt) = u(0): e^{αΔt/2}(cos ω_dΔt − b sin ω_dΔt) = 1
+        bb = (np.cos(wd * dt) - np.exp(-alpha * dt / 2)) / np.sin(wd * dt)
+        t = np.arange(n + 1) * dt
+        exact = (np.exp(-alpha * t / 2) * (np.cos(wd * t) + bb * np.sin(wd * t)))[:, None, None] * np.asarray(u0)[None]
+        err = np.abs(u - exact).max() / np.abs(np.asarray(u0)).max()
+        assert err < (omega * dt) ** 2 * omega * t_end, (dt, err)
+        errors.append(err)
+    assert 3.5 < errors[0] / errors[1] < 4.5, errors
+    # and the damping is there: the amplitude after 3 periods is e^{−α t/2} of the start, not 1
+    assert abs(np.abs(u[-1]).max() / np.abs(np.asarray(u0)).max() - np.exp(-alpha * t_end / 2)) < 1e-2
+
+
+def test_integrator_constrain_and_nonfinite_step():
+    """``constrain`` sets the prescribed value at step n + 1; ``bad`` keeps the first non-finite step."""
+    mass, dt = jnp.ones(2), 1e-2
+
+    def force(u, aux, n):
+        return jnp.where(n == 5, jnp.nan, -u), aux
+
+    def constrain(u_next, n):
+        return u_next.at[:, 1].set((n + 1) * 1e-3)
+
+    init, step = central_difference(force, mass, 0.0, dt, constrain=constrain)
+    state = init(jnp.zeros((3, 2)))
+    for i in range(8):
+        state = step(state, jnp.asarray(i, jnp.int32))
+        if i < 5:
+            assert np.allclose(np.asarray(state.u[:, 1]), (i + 1) * 1e-3)
+    assert int(state.bad) == 5
+
+
+def test_rollout_saves_every_k_steps_and_runs_the_extra_steps():
+    """rollout with F frames of k steps and e extra steps = F·k + e consecutive steps from index 0, frame j
+    saved after step (j + 1)·k − 1, exactly as a plain loop of ``step``."""
+    dt, n_frames, k, extra = 1e-3, 4, 7, 3
+    m, spring = 2e-3, 5.0
+    mass = jnp.full((1,), m)
+
+    def force(u, aux, n):  # aux: (number of calls, last step index seen)
+        return -spring * u, (aux[0] + 1, n)
+
+    init, step = central_difference(force, mass, 3.0, dt)
+    s0 = init(jnp.asarray([1e-3, -2e-3, 5e-4])[:, None], (jnp.asarray(0, jnp.int32), jnp.asarray(-1, jnp.int32)))
+    final, saved = jax.jit(lambda s: rollout(step, s, n_frames, k, lambda s, j: (s.u, s.aux[1], j),
+                                             extra_steps=extra))(s0)
+    u_saved, last_index, frame = saved
+    assert u_saved.shape == (n_frames, 3, 1)
+    assert np.array_equal(np.asarray(frame), np.arange(n_frames))
+    assert np.array_equal(np.asarray(last_index), (np.arange(n_frames) + 1) * k - 1)
+    assert int(final.aux[0]) == n_frames * k + extra and int(final.aux[1]) == n_frames * k + extra - 1
+
+    state, loop = s0, []
+    for i in range(n_frames * k + extra):
+        state = step(state, jnp.asarray(i, jnp.int32))
+        loop.append(np.asarray(state.u))
+    tol = dict(rtol=0, atol=1e-12 * np.abs(np.asarray(s0.u)).max())  # jit vs eager: round-off only
+    np.testing.assert_allclose(np.asarray(u_saved), np.stack(loop)[k - 1:n_frames * k:k], **tol)
+    np.testing.assert_allclose(np.asarray(final.u), loop[-1], **tol)
+    np.testing.assert_allclose(np.asarray(final.u_prev), loop[-2], **tol)
+    # ... and not the state one step earlier or later (the frames are the right steps, not neighbours)
+    assert np.abs(np.asarray(u_saved[0]) - loop[k]).max() > 1e-6 * np.abs(np.asarray(s0.u)).max()
+    assert not np.allclose(np.asarray(final.u), np.asarray(u_saved[-1]))  # the extra steps did run
 
 
 # ---- bad input
@@ -236,7 +361,7 @@ def test_blow_up_is_reported_with_the_step():
     u0 = np.zeros_like(nodes)
     u0[:, 0] = 1e-5 * nodes[:, 2] / nodes[:, 2].max()
     with pytest.raises(SimulationError, match=r"the simulation produced NaN/inf at update \d+ \(t = "):
-        simulate(model, 2000, u0=u0)
+        simulate_model(model, 2000, u0=u0)
 
 
 def test_float64_without_x64_is_a_clear_error(monkeypatch):
@@ -263,7 +388,7 @@ def test_gravity_reaches_static_equilibrium():
                              disp_shapes=(), force_shapes=(), gravity_shapes=(int(LoadShape.STEP),))
     model = make_model(nodes, conn, mu=2e3, bulk=2e4, density=1e3, dt=5e-5, total_time=1.0, damping=200.0,
                        bcs=bcs, dtype=np.float64)
-    u = np.asarray(simulate(model, 8000).u_final)
+    u = np.asarray(simulate_model(model, 8000).u_final)
     f_int = np.asarray(internal_force(model, u))
     mass = np.asarray(lumped_mass(model))
     weight_free = 9.81 * mass[~bottom].sum()
