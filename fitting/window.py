@@ -1,0 +1,96 @@
+"""Which part of a clip a one-opening fit sees, and where its muscles start: rules, not constants per clip.
+
+A clip of speech opens and closes many times; the one-ramp model of a fit follows one opening. The
+rule (moved here from the research notebook, where it was tuned on the TaL and GRID clips):
+
+* :func:`first_opening`: the first frame that is open — at least one opening wider than
+  :data:`MIN_WIDTH` of the mouth — for :data:`OPEN_FRAMES` frames in a row, after
+  :data:`REST_FRAMES` closed frames (a mouth that is open from the first frame has no rest to
+  start from, so its first opening is the next one).
+* :func:`opening_window`: from :data:`LEAD` s before that frame (the lips start to move before they
+  part) to the frame before the mouth closes again, at most :data:`MAX_DURATION` s.
+* :func:`aligned_onset`: the muscles' onset that puts the model's first opening on the video's: one
+  simulation from onset 0 tells how long the model takes to open, and the onset is the video's
+  opening time less that delay.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import FitError
+from .problem import FitProblem, make_problem, simulated_curves, unknowns
+from .target import Target
+
+__all__ = [
+    "REST_FRAMES", "OPEN_FRAMES", "MIN_WIDTH", "LEAD", "MAX_DURATION", "is_open", "first_opening",
+    "opening_window", "aligned_onset",
+]
+
+#: closed frames required before an opening counts as the first (the mouth at rest)
+REST_FRAMES = 3
+#: consecutive open frames that make an opening (one open frame can be a blink of the analysis)
+OPEN_FRAMES = 2
+#: the smallest width (over the mouth width W) that counts as open
+MIN_WIDTH = 0.02
+#: seconds of the window before the first open frame
+LEAD = 0.15
+#: the longest window (s): one opening of speech lasts ~0.1–0.4 s
+MAX_DURATION = 0.45
+
+
+def is_open(count, width) -> np.ndarray:
+    """(T,) bool: at least one opening, the largest wider than :data:`MIN_WIDTH`."""
+    return (np.asarray(count) > 0) & (np.asarray(width) > MIN_WIDTH)
+
+
+def first_opening(t, opened, after: float = 0.0) -> int:
+    """Index of the first frame at or after ``after`` (s) that opens after :data:`REST_FRAMES` closed
+    frames and stays open :data:`OPEN_FRAMES` frames.
+
+    Raises:
+        FitError: no such frame.
+    """
+    t, opened = np.asarray(t), np.asarray(opened, bool)
+    for i in range(REST_FRAMES, len(t) - OPEN_FRAMES + 1):
+        if t[i] >= after - 1e-9 and opened[i : i + OPEN_FRAMES].all() and not opened[i - REST_FRAMES : i].any():
+            return i
+    raise FitError(f"no opening after {REST_FRAMES} closed frames from t = {after:g} s on: nothing to fit "
+                   "(give the window with --from/--duration)")
+
+
+def opening_window(target: Target, after: float = 0.0) -> tuple[float, float]:
+    """(start, duration) in s of the window around the first opening of ``target`` (see the module doc)."""
+    t = target.t
+    opened = is_open(target.count, target.values[1])
+    i = first_opening(t, opened, after)
+    start = max(float(t[i]) - LEAD, after, 0.0)
+    closed_after = np.flatnonzero(~opened[i:])
+    end = float(t[i + closed_after[0] - 1]) if len(closed_after) else float(t[-1])
+    return round(start, 4), round(min(end, start + MAX_DURATION) - start, 4)
+
+
+def aligned_onset(problem: FitProblem, values: dict[str, float], target: Target, *, span: float = 1.0) -> float:
+    """The onset (s) at which the model at ``values`` starts opening when the video does.
+
+    One simulation of ``span`` s from onset 0 gives the model's delay from its onset to its first frame
+    wider than :data:`MIN_WIDTH`; the onset is the target's first such frame less that delay.
+
+    Raises:
+        FitError: the model does not open within ``span`` s, or the target never opens.
+    """
+    fps = problem.scene.fps
+    n = int(round(span * fps)) + 1
+    probe = Target(t=np.arange(n) / fps, values=np.full((3, n), 1e-3), count=np.ones(n, int), source="probe",
+                   work_width=target.work_width)
+    names = tuple(dict.fromkeys(problem.names + ("onset",)))
+    p = make_problem(problem.scene, probe, names)
+    t, c = simulated_curves(p, unknowns(p, {**problem.scene.parameters(names).values(), **values, "onset": 0.0}))
+    t, width = np.asarray(t), np.asarray(c[1])
+    if not (width > MIN_WIDTH).any():
+        raise FitError(f"the model does not open within {span:g} s at {values}: choose other start values")
+    delay = float(t[np.argmax(width > MIN_WIDTH)])
+    opened = is_open(target.count, target.values[1])
+    if not opened.any():
+        raise FitError(f"{target.source or 'the video'}: no frame wider than {MIN_WIDTH} W to align the onset to")
+    return float(target.t[np.argmax(opened)]) - delay
