@@ -11,7 +11,7 @@ from jaxlips.lips.parameters import PARAMETER_INFO
 
 from .problem import FitProblem, residuals
 
-__all__ = ["search_start", "SEARCH_LEVELS", "SEARCHED"]
+__all__ = ["search_start", "batched_by_default", "SEARCH_LEVELS", "SEARCHED"]
 
 #: Factors tried for each searched parameter before Levenberg–Marquardt: a coarse log grid around the
 #: start (0.45x to 2.2x, steps of ~1.5x), then a finer one around the coarse grid's best point (steps of
@@ -22,8 +22,20 @@ SEARCH_LEVELS = ((0.45, 0.67, 1.0, 1.5, 2.2), (0.82, 1.0, 1.22))
 SEARCHED = ("glue_strength", "evaporation_rate")
 
 
+def batched_by_default() -> bool:
+    """Whether the start search runs its grid points as one ``vmap`` batch: on an accelerator (GPU,
+    TPU), where a batch of simulations of one mesh costs little more than one; on CPU they run in turn
+    (measured faster, see :func:`search_start`; ``benchmarks/bench_gpu.py`` measures both)."""
+    return jax.default_backend() != "cpu"
+
+
+@jax.jit
+def _batched_residuals(points, problem):
+    return jax.vmap(lambda p: residuals(p, problem))(points)
+
+
 def search_start(problem: FitProblem, y0, levels=SEARCH_LEVELS, searched=SEARCHED, *, progress=None,
-                 start_loss=None):
+                 start_loss=None, batched: bool | None = None):
     """The best point of nested log grids around θ0: at each level, each searched parameter times
     each factor of the level (all combinations; the others as they are), centred on the best point so
     far. Why: the loss of a sticky mouth is V-shaped around the optimum and not convex far from it —
@@ -37,6 +49,8 @@ def search_start(problem: FitProblem, y0, levels=SEARCH_LEVELS, searched=SEARCHE
     turn on XLA CPU (coarse mouth, 8 points: 11.2 s against 7.4 s; on the paper mouth the batch of 25
     had not finished after 45 min, ~4x its serial time). ``progress(i, n, loss)`` is called after
     each point. ``start_loss``: the loss at θ0 if known (the fit has it), so that θ0 is not run again.
+    ``batched``: run each level's points as one ``vmap`` batch (default :func:`batched_by_default`:
+    on an accelerator); the result is the same.
     Returns (unknowns, loss there, number of simulations).
     """
     theta0, unravel = ravel_pytree(y0)
@@ -44,6 +58,7 @@ def search_start(problem: FitProblem, y0, levels=SEARCH_LEVELS, searched=SEARCHE
     if not idx or not levels:
         return y0, None, 0
     res = jax.jit(residuals)
+    batched = batched_by_default() if batched is None else bool(batched)
     best = np.asarray(theta0, dtype=np.float64)
     best_loss, n_sims = start_loss, 0
     grids_per_level = []
@@ -58,8 +73,14 @@ def search_start(problem: FitProblem, y0, levels=SEARCH_LEVELS, searched=SEARCHE
         if best_loss is not None:  # the centre is known already
             pts = pts[np.any(np.abs(pts - best[None]) > 1e-12, axis=1)]
         losses = np.empty(len(pts))
+        if batched:
+            stacked = jax.vmap(unravel)(jnp.asarray(pts, theta0.dtype))
+            rs = np.asarray(_batched_residuals(stacked, problem), dtype=np.float64)
         for k, pt in enumerate(pts):
-            r = np.asarray(res(unravel(jnp.asarray(pt, theta0.dtype)), problem), dtype=np.float64)
+            if batched:
+                r = rs[k]
+            else:
+                r = np.asarray(res(unravel(jnp.asarray(pt, theta0.dtype)), problem), dtype=np.float64)
             losses[k] = 0.5 * np.sum(r**2) if np.all(np.isfinite(r)) else np.inf
             n_sims += 1
             if progress is not None:
