@@ -11,7 +11,7 @@ forward-mode run with P tangents (reported separately, and as P + 1 simulation-e
 Run by hand (needs scipy: ``.venv/bin/pip install scipy``):
     .venv/bin/python benchmarks/bench_fit.py                 # coarse: LM (with and without the start search) and NM
     .venv/bin/python benchmarks/bench_fit.py --mesh paper     # paper mesh: LM only
-    .venv/bin/python benchmarks/bench_fit.py --tangents       # Jacobian cost, vmap vs lax.map, per mesh
+    .venv/bin/python benchmarks/bench_fit.py --tangents       # Jacobian cost (vmap) against a forward run, per mesh
     .venv/bin/python benchmarks/bench_fit.py --tangents --mesh paper   # the paper mesh only
 """
 
@@ -27,10 +27,13 @@ import jax.numpy as jnp
 import numpy as np
 
 sys.path.insert(0, ".")
-from fitting import fit, make_problem, residuals, to_theta  # noqa: E402
-from fitting.objective import fit_scene, jacobian  # noqa: E402
+from jax.flatten_util import ravel_pytree  # noqa: E402
+
+from fitting import fit, make_problem, residuals, unknowns  # noqa: E402
+from fitting.jacobian import jacobian  # noqa: E402
+from fitting.problem import fit_scene  # noqa: E402
 from fitting.synthetic import TRUE_PARAMETERS, synthetic_video  # noqa: E402
-from jaxlips.mesh import mouth_mesh  # noqa: E402
+from jaxlips import mouth_mesh  # noqa: E402
 
 NAMES = ("glue_strength", "evaporation_rate", "muscle_gain")
 FPS, DT_MAX = 60.0, None  # None: the mesh's default step
@@ -43,7 +46,7 @@ def setup(resolution, dtype=jnp.float32):
     print(f"synthetic target on the {resolution} mesh ({mesh.num_elements} elements): {len(sv.target.t)} frames, "
           f"{time.perf_counter() - t0:.1f} s", flush=True)
     scene = fit_scene("single", mesh, fps=FPS, dt_max=DT_MAX, dtype=dtype)
-    problem = make_problem(scene, mesh, sv.target, names=NAMES)
+    problem = make_problem(scene, sv.target, names=NAMES)
     start = {"glue_strength": 2 * TRUE_PARAMETERS["glue_strength"],
              "evaporation_rate": 2 * TRUE_PARAMETERS["evaporation_rate"], "muscle_gain": float(scene.muscles.gain)}
     return mesh, problem, start
@@ -64,11 +67,12 @@ def run_lm(problem, start, search):
     return out
 
 
-def run_nm(problem, start, theta_start=None, label="Nelder-Mead"):
+def run_nm(problem, start, y_start=None, label="Nelder-Mead"):
     from scipy.optimize import minimize
 
-    f = jax.jit(lambda th: 0.5 * jnp.sum(residuals(th, problem) ** 2))
-    theta0 = np.asarray(to_theta(problem, start) if theta_start is None else theta_start, dtype=np.float64)
+    flat0, unravel = ravel_pytree(unknowns(problem, start) if y_start is None else y_start)
+    f = jax.jit(lambda th: 0.5 * jnp.sum(residuals(unravel(th), problem) ** 2))
+    theta0 = np.asarray(flat0, dtype=np.float64)
     f(jnp.asarray(theta0, problem.scene.dtype)).block_until_ready()  # compile outside the timing
     n = {"f": 0}
 
@@ -80,7 +84,7 @@ def run_nm(problem, start, theta_start=None, label="Nelder-Mead"):
     res = minimize(loss, theta0, method="Nelder-Mead",
                    options=dict(xatol=1e-3, fatol=1e-6, maxfev=600, initial_simplex=None))
     wall = time.perf_counter() - t0
-    values = {k: float(np.exp(v)) for k, v in zip(problem.names, res.x)}
+    values = {k: float(np.exp(v)) for k, v in zip(problem.names, res.x)}  # names: all positive, in flattening order
     out = dict(method=label, converged=bool(res.success), message=str(res.message), simulations=n["f"],
                wall_s=wall, loss=float(res.fun), values=values, rel_error=errors(values))
     print(json.dumps(out), flush=True)
@@ -88,22 +92,21 @@ def run_nm(problem, start, theta_start=None, label="Nelder-Mead"):
 
 
 def tangents(resolution):
+    """Cost of a Jacobian (the tangents batched with vmap, fitting.jacobian) against a forward run."""
     mesh = mouth_mesh(resolution)
     from fitting import Target
 
     t = np.arange(10) / FPS
     target = Target(t=t, values=np.full((3, 10), 0.1), count=np.ones(10))
     scene = fit_scene("single", mesh, fps=FPS, dt_max=DT_MAX, evaporation_rate=100.0)
-    th = None
-    for mode in ("vmap", "map"):
-        pb = make_problem(scene, mesh, target, names=NAMES, tangents=mode)
-        th = to_theta(pb, {"glue_strength": 0.08, "evaporation_rate": 100.0, "muscle_gain": 80.0})
-        f, j = jax.jit(residuals), jax.jit(jacobian)
-        f(th, pb).block_until_ready(), j(pb, th).block_until_ready()
-        t0 = time.perf_counter(); f(th, pb).block_until_ready(); tf = time.perf_counter() - t0
-        t0 = time.perf_counter(); j(pb, th).block_until_ready(); tj = time.perf_counter() - t0
-        print(f"{resolution} ({mesh.num_elements} el): forward {tf:.2f} s, Jacobian ({len(NAMES)} tangents, {mode}) "
-              f"{tj:.2f} s = {tj / tf:.2f}x forward", flush=True)
+    pb = make_problem(scene, target, names=NAMES)
+    th = unknowns(pb, {"glue_strength": 0.08, "evaporation_rate": 100.0, "muscle_gain": 80.0})
+    f, j = jax.jit(residuals), jax.jit(jacobian)
+    f(th, pb).block_until_ready(), j(pb, th).block_until_ready()
+    t0 = time.perf_counter(); f(th, pb).block_until_ready(); tf = time.perf_counter() - t0
+    t0 = time.perf_counter(); j(pb, th).block_until_ready(); tj = time.perf_counter() - t0
+    print(f"{resolution} ({mesh.num_elements} el): forward {tf:.2f} s, Jacobian ({len(NAMES)} tangents, vmap) "
+          f"{tj:.2f} s = {tj / tf:.2f}x forward", flush=True)
 
 
 def main():
@@ -130,12 +133,12 @@ def main():
         if args.only == "nm" or (args.only is None and not args.no_nm):
             results.append(run_nm(problem, start))
         if args.only == "nm-search" or (args.only is None and not args.no_nm):
-            from fitting.fit import search_start
+            from fitting.search import search_start
 
             t0 = time.perf_counter()
-            th, _, n_search = search_start(problem, to_theta(problem, start))
+            y, _, n_search = search_start(problem, unknowns(problem, start))
             ts = time.perf_counter() - t0
-            r = run_nm(problem, start, theta_start=th, label="start search + Nelder-Mead")
+            r = run_nm(problem, start, y_start=y, label="start search + Nelder-Mead")
             r.update(search_simulations=n_search, search_wall_s=ts, simulations_total=n_search + r["simulations"],
                      wall_total_s=ts + r["wall_s"])
             print(json.dumps(r), flush=True)

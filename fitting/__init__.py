@@ -19,6 +19,9 @@ rendered mouth with known parameters) and :mod:`~fitting.plots`. The unknowns ar
 residual.
 """
 
+import sys as _sys
+import types as _types
+
 from jaxlips.lazy_exports import lazy_exports
 
 from .errors import FitError as FitError
@@ -45,3 +48,18 @@ _LAZY = {
 
 
 __getattr__, __dir__ = lazy_exports(__name__, _LAZY)
+
+
+class _Package(_types.ModuleType):
+    """Keeps ``fitting.jacobian`` and ``fitting.covariance`` the functions: importing the submodule of
+    the same name (``fitting.orchestrate`` does) would otherwise bind the module over the package's
+    name, and ``from fitting import jacobian`` would give the module or the function depending on
+    what was imported before. ``from fitting.jacobian import ...`` is unaffected."""
+
+    def __setattr__(self, name, value):
+        if name in _LAZY and isinstance(value, _types.ModuleType):
+            return
+        super().__setattr__(name, value)
+
+
+_sys.modules[__name__].__class__ = _Package

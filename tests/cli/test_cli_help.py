@@ -13,9 +13,9 @@ from pathlib import Path
 import pytest
 
 from jaxlips.cli import build_parser
-from jaxlips.commands import BOX_METAVAR
+from jaxlips.cli.help_text import BOX_METAVAR
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 COMMANDS = ("niftysim", "extract", "simulate", "fit", "demo")
 
 
@@ -75,10 +75,32 @@ def test_simulate_options_have_defaults_and_units():
 
 
 def test_simulate_help_states_the_solver_default_lambda_max():
-    from jaxlips.scenarios import _HELP_LAMBDA_MAX
-    from jaxlips.scene import DEFAULT_LAMBDA_MAX
+    from jaxlips.cli.simulate import HELP_LAMBDA_MAX
+    from jaxlips.lips.constants import DEFAULT_LAMBDA_MAX
 
-    assert _HELP_LAMBDA_MAX == DEFAULT_LAMBDA_MAX
+    assert HELP_LAMBDA_MAX == DEFAULT_LAMBDA_MAX
+
+
+def test_simulate_lists_the_presets_scenarios():
+    # the parser's choices are written out (no jax for --help): they must be the presets'
+    import jaxlips
+    from jaxlips.cli.simulate import SCENARIO_NAMES
+
+    assert SCENARIO_NAMES == tuple(jaxlips.SCENARIOS)
+    (action,) = [a for a in _subparsers()["simulate"]._actions if a.dest == "scenario"]
+    assert set(action.choices) == set(SCENARIO_NAMES)
+
+
+def test_import_jaxlips_imports_nothing_heavy():
+    code = (
+        "import sys\n"
+        "import jaxlips\n"
+        "heavy = sorted(m for m in sys.modules if m.split('.')[0] in ('analysis', 'fitting', 'cv2', 'matplotlib', 'jax'))\n"
+        "assert not heavy, heavy\n"
+        "print('ok')\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr[-2000:]
 
 
 def test_readme_synopsis_lists_every_option():

@@ -4,7 +4,8 @@ The notebook is executed top to bottom (nbclient, the ``python3`` kernel of this
 temporary folder, with ``JAXLIPS_NOTEBOOK_RESULTS`` pointing at a JSON file that its last cell writes.
 The checks are the issue's real-clip test: the fit ran on the real clip (not the synthetic fallback),
 it converged to finite values, it clearly lowered the loss, and the fitted sticky mouth is closer (summed L2
-over area, width and height) to the video than the best non-sticky one.
+over area, width and height) to the video than the best non-sticky one. The L2 distances are
+recomputed here with ``analysis.l2_distance`` from the curves the notebook wrote (``fit_curves.csv``).
 
 Without the shared data the test is skipped locally and fails under ``CI=true`` (the ``shared``
 fixture). It takes several minutes (two fits on the coarse mesh).
@@ -18,9 +19,12 @@ from pathlib import Path
 
 import nbclient
 import nbformat
+import numpy as np
 import pytest
 
-NOTEBOOK = Path(__file__).resolve().parent.parent / "notebooks" / "fit_real_video.ipynb"
+from analysis import l2_distance
+
+NOTEBOOK = Path(__file__).resolve().parents[2] / "notebooks" / "fit_real_video.ipynb"
 CLIP = ("data", "real", "tal", "tal80_70ms_003_cal_lips.mp4")
 CELL_TIMEOUT_S = 900
 
@@ -70,3 +74,15 @@ def test_fit_real_video_notebook(shared, tmp_path, monkeypatch):
     assert all(math.isfinite(v) for v in (*r["l2_sticky"].values(), *r["l2_nonsticky"].values()))
     assert sticky < nonsticky, (r["l2_sticky"], r["l2_nonsticky"])
     assert r["l2_ratio_nonsticky_over_sticky"] == pytest.approx(nonsticky / sticky, rel=1e-9)
+
+    # the L2 distances, independently: analysis.l2_distance on the curves the notebook wrote
+    table = np.genfromtxt(r["curves_csv"], delimiter=",", names=True)
+    assert len(table) == r["window"]["frames"]
+    t = table["t"]
+    l2 = {kind: {m: l2_distance(t, table[f"{kind}_{m}"], t, table[f"target_{m}"]) for m in ("area", "width", "height")}
+          for kind in ("fitted", "nonsticky")}
+    for m in ("area", "width", "height"):  # the CSV holds 9 significant digits
+        assert r["l2_sticky"][m] == pytest.approx(l2["fitted"][m], rel=1e-6, abs=1e-9), m
+        assert r["l2_nonsticky"][m] == pytest.approx(l2["nonsticky"][m], rel=1e-6, abs=1e-9), m
+    ratio = sum(l2["nonsticky"].values()) / sum(l2["fitted"].values())
+    assert ratio > 1 and r["l2_ratio_nonsticky_over_sticky"] == pytest.approx(ratio, rel=1e-5)

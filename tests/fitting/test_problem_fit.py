@@ -1,19 +1,19 @@
-"""Fitting: the objective, its forward-mode Jacobian, the result object and the command's bad input."""
+"""Fitting: the problem (unknowns, residuals), its forward-mode Jacobian, the result object and the
+command's bad input. The solver's own tests are in test_solver.py."""
 
 from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optimistix as optx
 import pytest
 
-from fitting import FitError, Target, covariance, jacobian, make_problem, residuals, to_theta
-from fitting.fit import LevenbergMarquardt, termination_norm
+from jax.flatten_util import ravel_pytree
+
+import fitting
+from fitting import FitError, Target, covariance, jacobian, make_problem, residuals, unknowns
+from jaxlips import LipParameters, mouth_mesh, scenario_scene, simulate
 from jaxlips.cli import main
-from jaxlips.mesh import mouth_mesh
-from jaxlips.scenarios import scenario_scene
-from jaxlips.scene import simulate
 
 
 DT_MAX = None  # the mesh's default step (coarse: 1.9e-4 s, set by its tissue)
@@ -32,7 +32,7 @@ def _made_up_problem(mesh, names):
     t = np.arange(8) / 30
     values = np.stack([np.linspace(0, 0.1, 8), np.linspace(0, 0.9, 8), np.linspace(0, 0.25, 8)])
     target = Target(t=t, values=values, count=np.r_[0, np.ones(7)])
-    return make_problem(scene, mesh, target, names=names)
+    return make_problem(scene, target, names=names)
 
 
 @pytest.fixture(scope="module")
@@ -61,77 +61,39 @@ def test_full_residual_jacobian_matches_central_differences(problem4):
     not grow from the larger to the smaller step and be <= 1e-4 relative at the smaller one."""
     # the activation ramp is piecewise linear in time: an onset off the time-step grid (and a step
     # smaller than its distance to the grid) keeps central differences away from its kinks
-    theta = to_theta(problem4, {"glue_strength": 0.08, "evaporation_rate": 100.0, "onset": 0.0123,
-                                "muscle_gain": float(problem4.scene.muscles.gain)})
-    jac = np.asarray(jax.jit(jacobian)(problem4, theta))
+    y = unknowns(problem4, {"glue_strength": 0.08, "evaporation_rate": 100.0, "onset": 0.0123,
+                            "muscle_gain": float(problem4.scene.muscles.gain)})
+    theta, unravel = ravel_pytree(y)
+    jac = np.asarray(jax.jit(jacobian)(problem4, y))
     assert jac.shape == (problem4.num_residuals, 4) and np.all(np.isfinite(jac))
     f = jax.jit(residuals)
     for j, name in enumerate(problem4.names):
         errors = []
         for h in STEPS[name]:
             e = jnp.zeros(4).at[j].set(h)
-            fd = (np.asarray(f(theta + e, problem4)) - np.asarray(f(theta - e, problem4))) / (2 * h)
+            fd = (np.asarray(f(unravel(theta + e), problem4)) - np.asarray(f(unravel(theta - e), problem4))) / (2 * h)
             assert np.linalg.norm(fd) > 0, name
             errors.append(np.linalg.norm(jac[:, j] - fd) / np.linalg.norm(fd))
         # the error must not grow as the step shrinks, unless both are at round-off (below 1e-6)
         assert errors[1] <= 1e-4 and errors[1] <= max(errors[0] * 1.5, 1e-6), (name, errors)
 
 
-def test_vmap_and_map_tangents_give_the_same_jacobian(problem, mesh):
-    import dataclasses
-
-    theta = to_theta(problem, {"evaporation_rate": 100.0, "muscle_gain": float(problem.scene.muscles.gain)})
-    a = np.asarray(jax.jit(jacobian)(problem, theta))
-    other = dataclasses.replace(problem, tangents="map" if problem.tangents == "vmap" else "vmap")
-    b = np.asarray(jax.jit(jacobian)(other, theta))
-    np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12 * np.abs(a).max())
+def test_batched_tangents_give_the_columns_of_single_jvps(problem, mesh):
+    """The Jacobian's tangents run batched (vmap): each column must be the plain JVP along that
+    unknown, in ``problem.names`` order (the order of the pytree's flattening)."""
+    y = unknowns(problem, {"evaporation_rate": 100.0, "muscle_gain": float(problem.scene.muscles.gain)})
+    a = np.asarray(jax.jit(jacobian)(problem, y))
+    assert a.shape == (problem.num_residuals, 2)
+    flat, unravel = ravel_pytree(y)
+    for j in range(2):
+        e = jnp.zeros_like(flat).at[j].set(1.0)
+        col = jax.jit(lambda v: jax.jvp(lambda f: residuals(unravel(f), problem), (flat,), (v,))[1])(e)
+        np.testing.assert_allclose(a[:, j], np.asarray(col), rtol=1e-9, atol=1e-12 * np.abs(a).max())
     # one parameter: a plain JVP (no batch of one), the same column
     single = _made_up_problem(mesh, ("muscle_gain",))
-    c = np.asarray(jax.jit(jacobian)(single, to_theta(single, {"muscle_gain": float(problem.scene.muscles.gain)})))
+    c = np.asarray(jax.jit(jacobian)(single, unknowns(single, {"muscle_gain": float(problem.scene.muscles.gain)})))
     assert c.shape == (problem.num_residuals, 1)
     np.testing.assert_allclose(c[:, 0], a[:, 1], rtol=1e-9, atol=1e-12 * np.abs(a).max())
-
-
-def test_levenberg_marquardt_stops_when_the_trust_region_is_below_the_tolerance():
-    """A loss with a noise floor (as a float32 simulation's, or a real video's, near its optimum):
-    every step within the noise is rejected. optimistix's LM only tests convergence on accepted
-    steps and runs out of steps; ours stops once the trial step is within the tolerance on θ, at
-    the same point."""
-    c = jnp.array([1.0, -2.0, 0.5])
-
-    def fn(th, args):
-        noise = jax.lax.stop_gradient(jnp.sin(1e7 * th) * jnp.cos(3e7 * th[::-1]))
-        return jnp.concatenate([th - c, 0.1 * noise])
-
-    def solve(solver):
-        return optx.least_squares(fn, solver, jnp.zeros(3), max_steps=15, throw=False)
-
-    plain = solve(optx.LevenbergMarquardt(rtol=1e-4, atol=1e-4))
-    ours = solve(LevenbergMarquardt(rtol=1e-4, atol=1e-4))
-    assert plain.result == optx.RESULTS.nonlinear_max_steps_reached
-    assert ours.result == optx.RESULTS.successful and int(ours.state.num_steps_since_acceptance) > 0
-    assert float(jnp.max(jnp.abs(ours.value - c))) < 1e-4
-
-
-def test_levenberg_marquardt_does_not_stop_at_a_good_start():
-    """A start whose residuals are already small (RMS < 1 %, as after a good start search) but 10 %
-    off in θ: optimistix's first step only evaluates the start, and its test (θ unchanged, residuals
-    against zeros) passed there with the fit's residual norm. The fit must take its steps."""
-    t = jnp.linspace(0.0, 1.0, 150)
-    truth = jnp.array([np.log(0.08), np.log(100.0)])
-
-    def fn(th, args):
-        return 0.1 * ((jnp.exp(th[0] - truth[0]) - 1) * t + (jnp.exp(th[1] - truth[1]) - 1) * (t**2 - t))
-
-    start = truth + jnp.log(0.9)
-    assert float(jnp.sqrt(jnp.mean(fn(start, None) ** 2))) < 1e-2
-    plain = optx.least_squares(fn, optx.LevenbergMarquardt(1e-3, 1e-3, norm=termination_norm(2)), start,
-                               max_steps=30, throw=False)
-    ours = optx.least_squares(fn, LevenbergMarquardt(1e-3, 1e-3, norm=termination_norm(2)), start,
-                              max_steps=30, throw=False)
-    assert int(plain.stats["num_steps"]) == 1 and np.allclose(plain.value, start)  # the trap
-    assert ours.result == optx.RESULTS.successful and int(ours.stats["num_steps"]) > 1
-    np.testing.assert_allclose(ours.value, truth, atol=2e-3)
 
 
 def test_fit_result_residuals_and_stderr_are_those_at_the_fitted_values(problem):
@@ -142,10 +104,10 @@ def test_fit_result_residuals_and_stderr_are_those_at_the_fitted_values(problem)
 
     start = {"evaporation_rate": 60.0, "muscle_gain": float(problem.scene.muscles.gain)}
     r = fit(problem, start, max_steps=2, search=False, progress=False)
-    theta = to_theta(problem, r.values)
+    y = unknowns(problem, r.values)
     assert abs(r.values["evaporation_rate"] - 60.0) > 1e-6  # θ moved
-    np.testing.assert_allclose(r.residuals, np.asarray(jax.jit(residuals)(theta, problem)), rtol=1e-7, atol=1e-10)
-    jac = np.asarray(jax.jit(jacobian)(problem, theta))
+    np.testing.assert_allclose(r.residuals, np.asarray(jax.jit(residuals)(y, problem)), rtol=1e-7, atol=1e-10)
+    jac = np.asarray(jax.jit(jacobian)(problem, y))
     se = np.sqrt(np.diag(covariance(jac, r.residuals)))
     np.testing.assert_allclose([r.stderr[n] / r.values[n] for n in problem.names], se, rtol=1e-6)
     assert r.n_jacobian_evals == r.iterations and r.n_residual_evals == 1  # the start; no search
@@ -172,9 +134,9 @@ def test_target_refuses_curves_without_any_opening():
 
 def test_make_problem_validates_names(problem, mesh):
     with pytest.raises(FitError, match=r"unknown parameter\(s\) \['glue'\]"):
-        make_problem(problem.scene, mesh, Target(t=np.arange(4) / 30, values=np.ones((3, 4)), count=np.ones(4)), names=("glue",))
+        make_problem(problem.scene, Target(t=np.arange(4) / 30, values=np.ones((3, 4)), count=np.ones(4)), names=("glue",))
     with pytest.raises(FitError, match="must be positive to be fitted in log space"):
-        to_theta(problem, {"evaporation_rate": 0.0, "muscle_gain": 80.0})
+        unknowns(problem, {"evaporation_rate": 0.0, "muscle_gain": 80.0})
 
 
 def test_fit_command_bad_input(tmp_path, capsys):
@@ -228,29 +190,27 @@ def test_target_window_shifts_times_and_refuses_empty_windows():
 def test_a_fit_without_start_values_starts_from_sensible_defaults(mesh):
     """The presets have no evaporation (φ = 0), which log space cannot hold: a fit given no start
     (``jaxlips fit VIDEO`` with no --start) starts it at 100 /s instead of failing (issue #14)."""
-    from fitting.objective import DEFAULT_START, start_values
+    from fitting.problem import DEFAULT_START, start_values
 
     scene, _ = scenario_scene("single", mesh, fps=30, hard=False, dtype=jnp.float64)
     assert float(scene.moisture.evaporation_rate) == 0.0
     t = np.arange(4) / 30
     target = Target(t=t, values=np.zeros((3, 4)), count=np.zeros(4))
-    problem = make_problem(scene, mesh, target, names=("glue_strength", "evaporation_rate", "muscle_gain"))
+    problem = make_problem(scene, target, names=("glue_strength", "evaporation_rate", "muscle_gain"))
     start = start_values(problem)
     assert start["evaporation_rate"] == DEFAULT_START["evaporation_rate"] == 100.0
     assert start["glue_strength"] == pytest.approx(0.08) and start["muscle_gain"] == pytest.approx(80.0)
-    assert np.all(np.isfinite(np.asarray(to_theta(problem, start))))
+    assert np.all(np.isfinite(np.asarray(ravel_pytree(unknowns(problem, start))[0])))
 
 
 def test_fit_command_reports_the_nonsticky_comparison(tmp_path, capsys, mesh):
     """The non-sticky comparison prints its progress, its convergence and the L2 ratio per metric
     with its meaning (issue #14, item 4: silent for minutes, convergence only in params.json)."""
     from analysis.curves import write_csv
-    from jaxlips.scenarios import soft_curves, with_rest
+    from fitting import soft_curves
 
     scene, _ = scenario_scene("single", mesh, fps=30, hard=False, evaporation_rate=100.0, dtype=jnp.float32)
-    tr = simulate(scene, n_frames=12)
-    pos, dam, t = with_rest(mesh, np.asarray(tr.u), np.asarray(tr.damage), np.asarray(scene.initial_damage),
-                            np.asarray(tr.time))
+    pos, dam, t = simulate(scene, n_frames=12).with_rest()
     csv = write_csv(soft_curves(mesh, pos, dam, t), tmp_path / "curves.csv")
     rc = main(["fit", str(csv), "--fit", "muscle_gain", "--no-search", "--max-steps", "2", "--tolerance", "1e-2"])
     err = capsys.readouterr().err
@@ -259,3 +219,46 @@ def test_fit_command_reports_the_nonsticky_comparison(tmp_path, capsys, mesh):
     assert "non-sticky fit: converged" in err or "non-sticky fit: NOT converged" in err
     assert "L2 ratio non-sticky / sticky (above 1: the sticky model follows the video better" in err
     assert err.count("iter ") >= 2  # progress lines of both fits
+
+
+def test_the_glue_strength_keeps_one_name(problem):
+    """The glue strength is fitted, set on the scene and read back under one name (no glue scale in
+    between): the fitted scene's glue field is the strength times the scene's glue pattern."""
+    target = Target(t=np.arange(4) / 30, values=np.ones((3, 4)), count=np.ones(4))
+    glue = make_problem(problem.scene, target, names=("glue_strength",))
+    assert glue.names == ("glue_strength",)
+    y = unknowns(glue, {"glue_strength": 0.1})
+    assert isinstance(y, LipParameters) and y.names() == ("glue_strength",)
+    assert float(y.glue_strength) == pytest.approx(np.log(0.1), rel=1e-12)  # fitted in log space
+    assert fitting.values_of(y) == pytest.approx({"glue_strength": 0.1}, rel=1e-12)
+    scene = fitting.fitted_scene(glue, y)
+    assert float(scene.glue_strength) == pytest.approx(0.1, rel=1e-12)
+    np.testing.assert_allclose(np.asarray(scene.glue), 0.1 * np.asarray(scene.glue_pattern), rtol=1e-12)
+    assert np.any(np.asarray(scene.glue_pattern) > 0)
+
+
+def test_problem_names_are_in_parameter_order(problem):
+    target = Target(t=np.arange(4) / 30, values=np.ones((3, 4)), count=np.ones(4))
+    p = make_problem(problem.scene, target, names=("muscle_gain", "onset", "glue_strength"))
+    assert p.names == ("glue_strength", "onset", "muscle_gain")
+
+
+def test_package_names_stay_the_functions_whatever_was_imported_first():
+    """``fitting.jacobian`` and ``fitting.covariance`` are both submodules and the functions the
+    package exports: importing the submodules first (as fitting.orchestrate does) must not turn the
+    package's names into the modules."""
+    import subprocess
+    import sys
+
+    code = (
+        "import fitting.orchestrate, fitting.jacobian, fitting.covariance\n"
+        "import fitting\n"
+        "from fitting import covariance, jacobian\n"
+        "assert callable(jacobian) and jacobian.__name__ == 'jacobian', jacobian\n"
+        "assert callable(covariance) and covariance.__name__ == 'covariance', covariance\n"
+        "assert fitting.jacobian is jacobian and fitting.covariance is covariance\n"
+        "from fitting.jacobian import residual_function\n"
+        "print('ok')\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr[-2000:]

@@ -88,7 +88,7 @@ def test_simulate_summary_holds_one_duration(tmp_path):
     # top-level "duration" of the run
     import json
 
-    from jaxlips.scenarios import run_scenario
+    from jaxlips.cli.simulate import run_scenario
 
     run_scenario("single", resolution="coarse", duration=0.05, out=str(tmp_path))
     summary = json.loads((tmp_path / "single.json").read_text())

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from fitting import fit, make_problem
-from fitting.objective import fit_scene
+from fitting.problem import fit_scene
 from fitting.synthetic import TRUE_PARAMETERS, synthetic_video
 
 DT_MAX = None  # the mesh's default step (coarse: 1.9e-4 s, set by its tissue)
@@ -44,7 +44,7 @@ def test_recovers_glue_strength_and_evaporation_rate_within_5_percent(synthetic)
     truth = TRUE_PARAMETERS
     scene = fit_scene("single", synthetic.mesh, fps=FPS, dtype=jnp.float32, dt_max=DT_MAX)
     names = ("glue_strength", "evaporation_rate", "muscle_gain")
-    problem = make_problem(scene, synthetic.mesh, synthetic.target, names=names)
+    problem = make_problem(scene, synthetic.target, names=names)
     start = {"glue_strength": 2 * truth["glue_strength"], "evaporation_rate": 2 * truth["evaporation_rate"],
              "muscle_gain": float(scene.muscles.gain)}
     result = fit(problem, start, max_steps=20, progress=False)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import shutil
@@ -11,34 +10,14 @@ import cv2
 import numpy as np
 import pytest
 
-from analysis import AnalysisError, read_csv
-
-try:  # the main program; its other subcommands are built alongside
-    from jaxlips.cli import main as _jaxlips_main
-except ImportError:  # pragma: no cover
-    _jaxlips_main = None
-
-
-def _fallback_main(argv):
-    from analysis.cli import add_parser
-
-    parser = argparse.ArgumentParser(prog="jaxlips")
-    add_parser(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(argv)
-    try:
-        return args.func(args)
-    except (AnalysisError, FileNotFoundError) as exc:
-        import sys
-
-        print(f"jaxlips {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+from analysis import read_csv
+from jaxlips.cli import main
 
 
 def cli(argv, capsys):
     """Run ``jaxlips`` in-process; returns (exit status, stdout, stderr)."""
-    run = _jaxlips_main or _fallback_main
     try:
-        rc = run(argv)
+        rc = main(argv)
     except SystemExit as exc:  # argparse
         rc = exc.code
     out, err = capsys.readouterr()
@@ -162,10 +141,15 @@ def test_bad_box_and_threshold_syntax(grid, capsys):
     assert rc == 2 and "1 to 255" in err
 
 
-def test_output_folder_must_exist(grid, tmp_path, capsys):
-    _error(["extract", str(grid), "--out", str(tmp_path / "no" / "c.csv")], capsys, "output folder does not exist")
+def test_output_folder_is_created_and_bad_outputs_refused(grid, tmp_path, capsys):
+    out = tmp_path / "no" / "such" / "c.csv"
+    rc, stdout, err = cli(["extract", str(grid), "--out", str(out)], capsys)
+    assert rc == 0, err
+    assert out.is_file() and len(read_csv(out)) == 75  # a missing output folder is created
+    assert f"wrote     {out}" in stdout
     _error(["extract", str(grid), "--plot", str(tmp_path / "c.gif")], capsys, "unsupported image type")
     _error(["extract", str(grid), "--out", str(tmp_path / "a"), "--json", str(tmp_path / "a")], capsys, "same file")
+    assert not (tmp_path / "c.gif").exists() and not (tmp_path / "a").exists()
 
 
 def test_no_mouth_in_a_video(tmp_path, capsys):
@@ -197,12 +181,35 @@ def test_variable_frame_rate_uses_timestamps(shared, tmp_path, capsys):
     assert np.ptp(np.diff(c.t)) > 0.01  # really variable
 
 
-def test_output_replaced_atomically(grid, tmp_path, capsys):
+def test_output_replaced_atomically(grid, tmp_path, capsys, monkeypatch):
+    """A write that fails midway (the disk fills after some rows) leaves the previous file as it was
+    and no partial or temporary file; a write that succeeds replaces it whole."""
+    import analysis.curves
+
     out = tmp_path / "c.csv"
     out.write_text("old\n")
+    real_writer = analysis.curves.csv.writer
+
+    class FailingWriter:
+        def __init__(self, fh, **kw):
+            self._w, self.rows = real_writer(fh, **kw), 0
+
+        def writerow(self, row):
+            if self.rows == 10:
+                raise OSError(28, "No space left on device")
+            self.rows += 1
+            return self._w.writerow(row)
+
+    with monkeypatch.context() as m:
+        m.setattr(analysis.curves.csv, "writer", FailingWriter)
+        line = _error(["extract", str(grid), "--out", str(out)], capsys, str(out))
+    assert "No space left on device" in line and "cannot write" in line
+    assert out.read_text() == "old\n"  # the previous file, untouched
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.csv"]  # no partial or temporary file
     rc, _, err = cli(["extract", str(grid), "--out", str(out)], capsys)
     assert rc == 0, err
-    assert out.read_text().startswith("frame,t,count")
+    assert out.read_text().startswith("frame,t,count") and len(read_csv(out)) == 75
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.csv"]
     shutil.rmtree(tmp_path)
 
 

@@ -1,0 +1,82 @@
+"""The fit's Levenberg–Marquardt (fitting.solver): its two added termination rules, its norm, and the
+optimistix versions whose solver state it reads."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+
+from fitting.solver import CHECKED_OPTIMISTIX, F_TOLERANCE_FACTOR, LevenbergMarquardt, termination_norm
+from jaxlips import LipParameters
+
+
+def test_optimistix_is_a_checked_version():
+    assert optx.__version__ in CHECKED_OPTIMISTIX, (
+        f"optimistix {optx.__version__} is not one of the versions fitting/solver.py was checked against "
+        f"{CHECKED_OPTIMISTIX}: re-check the state fields LevenbergMarquardt.terminate reads (y_eval, "
+        "num_accepted_steps, num_steps_since_acceptance of the Gauss-Newton state; and f_info, "
+        "num_steps_since_acceptance of the final state in final_residuals_and_jacobian and solve_message), "
+        "then add the version to CHECKED_OPTIMISTIX"
+    )
+
+
+def test_termination_norm_is_the_max_norm_on_the_unknowns_and_rms_over_ten_on_the_residuals():
+    y = LipParameters(glue_strength=jnp.asarray(-0.3), onset=jnp.asarray(0.2), muscle_gain=jnp.asarray(0.05))
+    np.testing.assert_allclose(float(termination_norm(y)), 0.3, rtol=1e-12)
+    r = jnp.asarray([3.0, -4.0, 0.0, 1.0])
+    rms = np.sqrt(np.mean(np.asarray(r) ** 2))
+    assert F_TOLERANCE_FACTOR == 10.0
+    np.testing.assert_allclose(float(termination_norm(r)), rms / 10.0, rtol=1e-12)
+    # the max norm and the RMS differ on this array: the two cases are told apart by type, not by size
+    assert not np.isclose(float(termination_norm(r)), 4.0)
+    y2 = LipParameters(glue_strength=jnp.asarray(3.0), evaporation_rate=jnp.asarray(-4.0),
+                       onset=jnp.asarray(0.0), muscle_gain=jnp.asarray(1.0))
+    np.testing.assert_allclose(float(termination_norm(y2)), 4.0, rtol=1e-12)
+
+
+def test_levenberg_marquardt_stops_when_the_trust_region_is_below_the_tolerance():
+    """A loss with a noise floor (as a float32 simulation's, or a real video's, near its optimum):
+    every step within the noise is rejected. optimistix's LM only tests convergence on accepted
+    steps and runs out of steps; ours stops once the trial step is within the tolerance on θ, at
+    the same point."""
+    c = jnp.array([1.0, -2.0, 0.5])
+
+    def fn(th, args):
+        noise = jax.lax.stop_gradient(jnp.sin(1e7 * th) * jnp.cos(3e7 * th[::-1]))
+        return jnp.concatenate([th - c, 0.1 * noise])
+
+    def solve(solver):
+        return optx.least_squares(fn, solver, jnp.zeros(3), max_steps=15, throw=False)
+
+    plain = solve(optx.LevenbergMarquardt(rtol=1e-4, atol=1e-4))
+    ours = solve(LevenbergMarquardt(rtol=1e-4, atol=1e-4))
+    assert plain.result == optx.RESULTS.nonlinear_max_steps_reached
+    assert ours.result == optx.RESULTS.successful and int(ours.state.num_steps_since_acceptance) > 0
+    assert float(jnp.max(jnp.abs(ours.value - c))) < 1e-4
+
+
+def test_levenberg_marquardt_does_not_stop_at_a_good_start():
+    """A start whose residuals are already small (RMS < 1 %, as after a good start search) but 10 %
+    off in θ: optimistix's first step only evaluates the start, and its test (θ unchanged, residuals
+    against zeros) passed there with the fit's residual norm. The fit must take its steps. The
+    unknowns are a LipParameters, as in the fit."""
+    t = jnp.linspace(0.0, 1.0, 150)
+    truth = LipParameters(glue_strength=jnp.log(0.08), evaporation_rate=jnp.log(100.0))
+
+    def fn(y, args):
+        a = jnp.exp(y.glue_strength - truth.glue_strength) - 1
+        b = jnp.exp(y.evaporation_rate - truth.evaporation_rate) - 1
+        return 0.1 * (a * t + b * (t**2 - t))
+
+    start = jax.tree.map(lambda v: v + jnp.log(0.9), truth)
+    assert float(jnp.sqrt(jnp.mean(fn(start, None) ** 2))) < 1e-2
+    plain = optx.least_squares(fn, optx.LevenbergMarquardt(1e-3, 1e-3, norm=termination_norm), start,
+                               max_steps=30, throw=False)
+    ours = optx.least_squares(fn, LevenbergMarquardt(1e-3, 1e-3, norm=termination_norm), start,
+                              max_steps=30, throw=False)
+    values = lambda y: np.array([float(y.glue_strength), float(y.evaporation_rate)])  # noqa: E731
+    assert int(plain.stats["num_steps"]) == 1 and np.allclose(values(plain.value), values(start))  # the trap
+    assert ours.result == optx.RESULTS.successful and int(ours.stats["num_steps"]) > 1
+    np.testing.assert_allclose(values(ours.value), values(truth), atol=2e-3)
