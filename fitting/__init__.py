@@ -19,17 +19,15 @@ rendered mouth with known parameters) and :mod:`~fitting.plots`. The unknowns ar
 residual.
 """
 
-import sys as _sys
-import types as _types
-
 from jaxlips.lazy_exports import lazy_exports
 
 from .errors import FitError as FitError
 
-# Imported on first use (PEP 562): the ``jaxlips fit`` parser is built without jax.
+# Imported on first use (PEP 562): the ``jaxlips fit`` parser is built without jax. No name here is
+# also a submodule's (importing the submodule would bind it over the name): the Jacobian and the
+# covariance are ``fitting.jacobian.jacobian`` and ``fitting.covariance.covariance``.
 _LAZY = {
     "fit": "orchestrate",
-    "covariance": "covariance",
     "FitProblem": "problem",
     "fit_scene": "problem",
     "make_problem": "problem",
@@ -39,7 +37,6 @@ _LAZY = {
     "values_of": "problem",
     "fitted_scene": "problem",
     "start_values": "problem",
-    "jacobian": "jacobian",
     "FitResult": "result",
     "Target": "target",
     "soft_curves": "measurement",
@@ -49,17 +46,3 @@ _LAZY = {
 
 __getattr__, __dir__ = lazy_exports(__name__, _LAZY)
 
-
-class _Package(_types.ModuleType):
-    """Keeps ``fitting.jacobian`` and ``fitting.covariance`` the functions: importing the submodule of
-    the same name (``fitting.orchestrate`` does) would otherwise bind the module over the package's
-    name, and ``from fitting import jacobian`` would give the module or the function depending on
-    what was imported before. ``from fitting.jacobian import ...`` is unaffected."""
-
-    def __setattr__(self, name, value):
-        if name in _LAZY and isinstance(value, _types.ModuleType):
-            return
-        super().__setattr__(name, value)
-
-
-_sys.modules[__name__].__class__ = _Package

@@ -15,14 +15,14 @@ import os
 import sys
 from collections.abc import Sequence
 
-from jaxlips.cli import demo, extract, fit, niftysim, simulate
+from jaxlips.cli import demo, extract, fit, fit_many, niftysim, simulate
 from jaxlips.cli.help_text import tidy
 from jaxlips.errors import JaxlipsError
 
 __all__ = ["main", "build_parser", "COMMANDS"]
 
 #: The subcommands, in the order ``jaxlips --help`` lists them.
-COMMANDS = (niftysim, extract, simulate, fit, demo)
+COMMANDS = (niftysim, extract, simulate, fit, fit_many, demo)
 
 
 def build_parser() -> argparse.ArgumentParser:

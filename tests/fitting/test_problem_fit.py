@@ -11,7 +11,9 @@ import pytest
 from jax.flatten_util import ravel_pytree
 
 import fitting
-from fitting import FitError, Target, covariance, jacobian, make_problem, residuals, unknowns
+from fitting import FitError, Target, make_problem, residuals, unknowns
+from fitting.covariance import covariance
+from fitting.jacobian import jacobian
 from jaxlips import LipParameters, mouth_mesh, scenario_scene, simulate
 from jaxlips.cli import main
 
@@ -243,21 +245,20 @@ def test_problem_names_are_in_parameter_order(problem):
     assert p.names == ("glue_strength", "onset", "muscle_gain")
 
 
-def test_package_names_stay_the_functions_whatever_was_imported_first():
-    """``fitting.jacobian`` and ``fitting.covariance`` are both submodules and the functions the
-    package exports: importing the submodules first (as fitting.orchestrate does) must not turn the
-    package's names into the modules."""
+def test_no_package_name_is_also_a_submodule():
+    """A lazy export named like a submodule would be bound over by the submodule once that is imported
+    (``from fitting import jacobian`` then gives the module or the function depending on import order):
+    the package, freshly imported, exports no such name."""
     import subprocess
     import sys
 
     code = (
-        "import fitting.orchestrate, fitting.jacobian, fitting.covariance\n"
-        "import fitting\n"
-        "from fitting import covariance, jacobian\n"
-        "assert callable(jacobian) and jacobian.__name__ == 'jacobian', jacobian\n"
-        "assert callable(covariance) and covariance.__name__ == 'covariance', covariance\n"
-        "assert fitting.jacobian is jacobian and fitting.covariance is covariance\n"
-        "from fitting.jacobian import residual_function\n"
+        "import pkgutil, fitting\n"
+        "names = set(dir(fitting)) - {'errors'}\n"
+        "clash = {m.name for m in pkgutil.iter_modules(fitting.__path__)} & names\n"
+        "assert not clash, clash\n"
+        "import fitting.orchestrate\n"
+        "assert callable(fitting.fit) and fitting.fit.__name__ == 'fit'\n"
         "print('ok')\n"
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
