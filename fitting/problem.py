@@ -77,10 +77,9 @@ DEFAULT_START = {"evaporation_rate": 100.0}
 def fit_scene(scenario: str, mesh, *, fps: float, dtype=jnp.float32, rise: float = OPENING_RISE,
               dt_max: float | None = None, **params) -> Scene:
     """The smooth (differentiable) scene a fit starts from: the ``scenario`` preset on ``mesh`` at
-    ``fps`` with the fitting ramp ``rise``; ``params``: values of :class:`LipParameters` fields."""
-    preset = {k: params.pop(k) for k in ("glue_strength", "evaporation_rate", "lambda_max", "initial_moisture")
-              if k in params}
-    scene, _ = scenario_scene(scenario, mesh, fps=fps, dtype=dtype, dt_max=dt_max, hard=False, rise=rise, **preset)
+    ``fps`` with the fitting ramp ``rise``; ``params``: values of :class:`LipParameters` fields
+    (:meth:`~jaxlips.lips.scene.Scene.with_parameters`)."""
+    scene, _ = scenario_scene(scenario, mesh, fps=fps, dtype=dtype, dt_max=dt_max, hard=False, rise=rise)
     return scene.with_parameters(**params) if params else scene
 
 
