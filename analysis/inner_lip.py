@@ -73,7 +73,7 @@ clips other than the moustached swiz3n (0.31 / 0.40), median 0.96 / 0.97 (below 
 colour column has no lip on both sides (the shadow under the lower lip, or dark lips around
 bright teeth), the least red pixel of the band (teeth) is the seed instead, and a lip there is
 any run of lip-red pixels not brighter than the lips. The TaL close-up (auto box): frame 156 spans 0.99 W, frames 16 and 96 open, the rest
-frames (0-9, 126-128, 272-297) closed. The simulator's renders (tests/test_render_scenarios.py):
+frames (0-9, 126-128, 272-297) closed. The simulator's renders (tests/render/test_render_scenarios.py):
 heights within 0.003 W, widths within 0.006 W of the soft metrics on resolved frames.
 
 Speed: the column walk is whole-array NumPy on uint8 boxes (integer bounds, both colour walks

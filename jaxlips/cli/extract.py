@@ -42,7 +42,7 @@ every calibration frame. See analysis/threshold.py.
 
 auto box: frontal-face Haar cascade, then the dark mouth line in the lower face; without a face
 (lip close-ups, rendered mouths) the mouth line is searched in the whole frame. The corners are
-taken on the frames where the mouth is most closed. See analysis/autobox.py.
+taken on the frames where the mouth is most closed. See analysis/autobox/.
 
 examples:
   jaxlips extract clip.mp4 --out curves.csv --plot curves.png --overlay sheet.png

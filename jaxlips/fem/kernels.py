@@ -57,7 +57,7 @@ class ElementKernel(eqx.Module):
 # expressions: XLA fuses them into a few vectorised loops over elements (several times faster on
 # CPU), and jax 0.10's YNNPACK reduce fusion miscompiles float32 multiply-then-reduce over a middle
 # axis for large E (results off by O(1); see ``jaxlips/__init__.py`` and
-# tests/test_tled.py::test_float32_matches_float64_on_large_mesh).
+# tests/fem/test_tled.py::test_float32_matches_float64_on_large_mesh).
 
 
 def _corners(k: ElementKernel, u_t: Array) -> list[list[Array]]:

@@ -1,32 +1,31 @@
-"""The sticky-lip scene: tissue + breaking saliva + moisture + muscles, and its simulation.
+"""The sticky-lip scene: tissue + breaking saliva + moisture + muscles, on its mesh.
 
 A :class:`Scene` bundles the TLED model of a :class:`~jaxlips.lips.mesh.LipMesh` (tissue: neo-Hookean
 μ = 800 Pa, K = 7000 Pa, ρ = 1050 kg/m³; saliva: μ = 7700 Pa, K = 191000 Pa, ρ = 1050 kg/m³;
 mass damping 80 1/s; hourglass κ = 0.075; posterior surface and outer border fixed, no gravity),
 the saliva layer (element ids, reference normals, glue field), the moisture model, the muscles and
-the damage temperature. :func:`simulate` runs it and keeps one state per video frame.
+the damage temperature, and the mesh itself (for the metrics, renders and reports).
+:func:`jaxlips.lips.simulate.simulate` runs it and keeps one state per video frame.
 
 Formulations (:data:`FORMULATIONS`): ``"scaled"`` (default) gives the slit row's node pairs added
 inertia on their relative motion only (:mod:`jaxlips.lips.slit_inertia`: the thin saliva layer and the
 thin tissue beyond the corners no longer set the step), so the step is set by the rest of the model;
 ``"reference"`` is the saliva as plain solid elements with lumped masses at the paper's Δt = 1e-5 s.
-Stable steps by power iteration (:func:`stable_time_step`, intact layer; reference → scaled): coarse
+Stable steps by power iteration (:func:`~jaxlips.lips.timestep.stable_time_step`, intact layer; reference → scaled): coarse
 7.7e-5 → 2.8e-4 s, medium 5.0e-5 → 1.8e-4 s, paper 3.9e-5 → 1.4e-4 s. What limits the scaled scenes
 is the saliva's hourglass control of its in-plane mode (pairs moving together, alternating along
 the mouth: a stiffness ∝ K/t² of the 0.3 mm layer) and, with the layer broken, the tissue's first rows
 (coarse 9.2e-4, medium 5.2e-4, paper 2.5e-4 s). That hourglass stiffness is part of the reference
 physics (an intact layer's back elements hold through it: giving it the in-plane size's stiffness
 opened the coarse ``single`` mouth to 0.26 W instead of the reference's 0.175 W), so it is kept.
-Default steps (:data:`DEFAULT_DT`, ~0.7 of the stable step): coarse 1.9e-4, medium 1.25e-4,
-paper 1.02e-4 s (other meshes: :func:`default_time_step`). Stable over glue 0.02–0.5, evaporation
-1–1000 /s, muscle gain 20–200 m/s² (paper mesh 20–150) and λ_max 1.2–3 (tests/test_timestep.py);
+Default steps (:data:`~jaxlips.lips.timestep.DEFAULT_DT`, ~0.7 of the stable step): coarse 1.9e-4, medium 1.25e-4,
+paper 1.02e-4 s (other meshes: :func:`~jaxlips.lips.timestep.default_time_step`). Stable over glue
+0.02–0.5, evaporation 1–1000 /s, muscle gain 20–200 m/s² (paper mesh 20–150) and λ_max 1.2–3
+(tests/lips/test_timestep.py);
 beyond those gains the reference itself inverts elements, at the same instant as the scaled scene,
 whatever the step.
 
-Time step rule: the frame period 1/fps must be a whole number of steps, so
-``steps_per_frame = ceil((1/fps) / dt_max)`` and ``dt = (1/fps) / steps_per_frame`` — the largest
-step ≤ ``dt_max`` dividing the frame period. At 60 fps on the coarse mesh: 88 steps per frame,
-Δt = 1.894e-4 s; reference: 1667 steps per frame, Δt = 9.998e-6 s.
+The frame-dividing time step rule: :mod:`jaxlips.lips.timestep`.
 
 The parameters a fit can change are array leaves, listed once in :class:`~jaxlips.lips.parameters.LipParameters`
 and set with :meth:`Scene.with_parameters` (the glue field is ``glue_strength · glue_pattern``, so the

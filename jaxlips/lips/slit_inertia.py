@@ -38,7 +38,7 @@ Why this and not the other two (measured on this 2-core CPU, see ``benchmarks/be
   in-plane mode, which is part of the reference's physics and kept (see :mod:`jaxlips.lips.scene`). The
   per-step cost grows by a gather and a scatter of the pairs; 1 s of ``single`` at paper resolution
   runs 10.1× faster than the reference (``benchmarks/bench_timestep.py``). With the hard switch every
-  column breaks in the reference's frame or one apart, in the same order (tests/test_timestep.py). The
+  column breaks in the reference's frame or one apart, in the same order (tests/lips/test_timestep.py). The
   intact layer's stretch mode keeps a period of ~π·√SAFETY·Δt ≈ 1.2 ms, 14 times shorter than a 60 fps
   frame. How the breaking zipper runs between frames depends on the step in the reference itself (its
   soft curves move by up to 0.012 W between Δt = 1e-5 and 4e-5 s with smooth damage, by a whole

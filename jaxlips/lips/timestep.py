@@ -87,7 +87,7 @@ def named_resolution(mesh: LipMesh) -> str | None:
 
 
 #: Stable steps (s) of the named meshes' intact scenes by :func:`stable_time_step` (float64, 400
-#: iterations), per formulation at its default step; tests/test_timestep.py checks them.
+#: iterations), per formulation at its default step; tests/lips/test_timestep.py checks them.
 STABLE_DT = {
     "scaled": {"coarse": 2.79e-4, "medium": 1.81e-4, "paper": 1.36e-4},
     "reference": {"coarse": 7.72e-5, "medium": 5.04e-5, "paper": 3.85e-5},
