@@ -13,8 +13,10 @@ Modules: :mod:`~fitting.target` (the video's curves), :mod:`~fitting.measurement
 analysis would measure of a simulation), :mod:`~fitting.problem` (unknowns, residuals),
 :mod:`~fitting.jacobian` (streamed forward-mode Jacobian), :mod:`~fitting.solver`
 (Levenberg–Marquardt), :mod:`~fitting.search` (start search), :mod:`~fitting.covariance`,
-:mod:`~fitting.orchestrate` (:func:`fit`), :mod:`~fitting.result`, :mod:`~fitting.synthetic` (a
-rendered mouth with known parameters) and :mod:`~fitting.plots`. The unknowns are a
+:mod:`~fitting.window` (the first opening of a clip), :mod:`~fitting.orchestrate` (:func:`fit` of a
+problem, :func:`fit_clip` of a clip end to end), :mod:`~fitting.corpus` (:func:`fit_many`: a corpus
+on Dask), :mod:`~fitting.result`, :mod:`~fitting.synthetic` (a rendered mouth with known
+parameters) and :mod:`~fitting.plots`. The unknowns are a
 :class:`jaxlips.LipParameters` pytree; every parameter keeps its name from the command line to the
 residual.
 """
@@ -28,6 +30,8 @@ from .errors import FitError as FitError
 # covariance are ``fitting.jacobian.jacobian`` and ``fitting.covariance.covariance``.
 _LAZY = {
     "fit": "orchestrate",
+    "fit_clip": "orchestrate",
+    "fit_many": "corpus",
     "FitProblem": "problem",
     "fit_scene": "problem",
     "make_problem": "problem",

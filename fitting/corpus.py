@@ -9,7 +9,7 @@ variables set, see the README).
 
 Faults:
 
-* a clip whose ``DIR/<clip>/params.json`` is complete is not fitted again (:func:`~fitting.clip.is_complete`);
+* a clip whose ``DIR/<clip>/params.json`` is complete is not fitted again (:func:`~fitting.orchestrate.is_complete`);
 * a clip that fails (unreadable video, no opening, a diverging fit) becomes a row with its one-line
   error and does not stop the others; the error is kept in ``DIR/<clip>/failed.json``, so a rerun
   does not try it again unless asked (``retry_failed``);
@@ -130,7 +130,7 @@ def fit_task(clip: str, out: str, options: dict) -> dict:
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
     from jaxlips.io.json_file import write_json
 
-    from .clip import fit_clip
+    from .orchestrate import fit_clip
 
     name = Path(out).name
     worker = _worker_id()
@@ -234,7 +234,7 @@ def fit_many(
     progress: bool = True,
     **options,
 ) -> list[dict]:
-    """Fit every clip (one :func:`fitting.clip.fit_clip` each, with ``options``) into ``out``/<clip>/.
+    """Fit every clip (one :func:`fitting.orchestrate.fit_clip` each, with ``options``) into ``out``/<clip>/.
 
     Args:
         clips: video files (or curves CSVs).
@@ -244,7 +244,7 @@ def fit_many(
             processes (default: one per core), closed at the end.
         retry_failed: fit again the clips that failed in an earlier run (default: keep their error).
         progress: report clips done out of total with an estimate of the time left, on stderr.
-        options: :func:`~fitting.clip.fit_clip`'s keyword arguments (not ``out``/``progress``).
+        options: :func:`~fitting.orchestrate.fit_clip`'s keyword arguments (not ``out``/``progress``).
 
     Returns:
         The rows of ``results.csv`` in the order of ``clips`` (dicts; ``status`` "fitted", "done"
@@ -252,7 +252,7 @@ def fit_many(
     """
     from jaxlips.io.atomic import check_writable
 
-    from .clip import is_complete
+    from .orchestrate import is_complete
     from .errors import FitError
 
     for bad in ("out", "progress", "extra"):

@@ -1,17 +1,31 @@
-"""A whole fit, composed: start values, the start search, Levenberg–Marquardt, standard errors, result.
+"""A whole fit, composed: of a problem (:func:`fit`) and of a clip, end to end (:func:`fit_clip`).
 
 :func:`fit` runs the parts in turn: :func:`~fitting.problem.start_values` and
 :func:`~fitting.problem.unknowns` (the start), :func:`~fitting.search.search_start` (a log grid of
 the saliva parameters), :class:`~fitting.solver.LevenbergMarquardt` through ``optimistix.least_squares``
 with the streaming Jacobian (:func:`~fitting.jacobian.residual_function`), then
 :func:`~fitting.covariance.standard_errors`, packed into a :class:`~fitting.result.FitResult`.
+
+:func:`fit_clip` is what ``jaxlips fit`` runs and what :func:`fitting.corpus.fit_many` runs on each
+clip of a corpus: the curves from the video, the window, :func:`fit`, the non-sticky comparison and
+the output files. With no ``source`` it fits the built-in synthetic mouth (the demo: known
+parameters, a start 2× off in glue strength and evaporation rate). On a video (or a curves CSV) with
+no ``window``, the window is the clip's first opening (:func:`fitting.window.opening_window`) and the
+start onset is aligned to it (:func:`fitting.window.aligned_onset`). Outputs (``out``):
+``params.json``, ``curves.csv``, ``fit.png`` (and ``fitted.mp4`` with ``video``), written into a
+temporary folder beside ``out`` and moved in only when every file is complete, ``params.json`` last,
+so its presence marks a complete result (:func:`is_complete`).
 """
 
 from __future__ import annotations
 
+import math
+import shutil
 import sys
+import tempfile
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -28,7 +42,7 @@ from .result import FitResult
 from .search import search_start
 from .solver import LevenbergMarquardt, final_residuals_and_jacobian, solve_message, termination_norm
 
-__all__ = ["fit"]
+__all__ = ["fit", "fit_clip", "write_outputs", "is_complete", "NONSTICKY_MAX_STEPS", "OUTPUT_FILES"]
 
 
 def _interp_curves(problem: FitProblem, y) -> np.ndarray:
@@ -148,3 +162,219 @@ def fit(
         residuals=res,
         history=history,
     )
+
+
+#: LM steps at most for the non-sticky comparison fit (the gain and onset only; measured on the demo it
+#: ran past 8 minutes with 30 steps, chasing the float32 noise floor of the loss).
+NONSTICKY_MAX_STEPS = 10
+#: What a fit writes into its output folder (``params.json`` last).
+OUTPUT_FILES = ("curves.csv", "fit.png", "params.json")
+
+
+def is_complete(out: str | Path) -> bool:
+    """Whether ``out`` holds a complete fit result (a ``params.json`` that parses, with its parameters'
+    values and the convergence flag)."""
+    import json
+
+    p = Path(out) / "params.json"
+    try:
+        doc = json.loads(p.read_text())
+    except (OSError, ValueError):
+        return False
+    return (isinstance(doc, dict) and isinstance(doc.get("parameters"), list) and "converged" in doc
+            and all(n in doc for n in doc["parameters"]))
+
+
+def _say(progress: bool, text: str) -> None:
+    if progress:
+        print(text, file=sys.stderr, flush=True)
+
+
+def fit_clip(
+    source: str | Path | None = None,
+    out: str | Path | None = None,
+    *,
+    scenario: str = "single",
+    resolution: str = "coarse",
+    names: tuple[str, ...] | None = None,
+    start: dict[str, float] | None = None,
+    box="auto",
+    method: str | None = None,
+    threshold="auto",
+    teeth: bool = False,
+    hull: bool = False,
+    window: tuple[float, float | None] | None = None,
+    rise: float | None = None,
+    dt_max: float | None = None,
+    max_steps: int = 30,
+    tolerance: float = 1e-3,
+    search: bool = True,
+    nonsticky: bool = True,
+    dtype: str = "float32",
+    video: bool = False,
+    progress: bool = True,
+    extra: dict | None = None,
+):
+    """Fit one clip; returns the :class:`~fitting.result.FitResult` (its ``extra`` holds the window,
+    the non-sticky comparison, the truth of the demo and the wall time).
+
+    Args:
+        source: a video, a curves CSV from ``jaxlips extract``, or None for the synthetic demo.
+        out: output folder (see the module doc), or None.
+        scenario, resolution: the fitted scene's preset (``single``/``double``) and mouth mesh.
+        names: the fitted parameters (default: glue strength, evaporation rate, onset, muscle gain;
+            the demo: without the onset). start: start values by name (default: physical defaults,
+            the onset aligned to the video's first opening).
+        box, method, threshold, teeth, hull: the video analysis, as ``jaxlips extract``
+            (``method`` None: ``lips``, or ``threshold`` when a number is given as ``threshold``).
+        window: (start, duration) in s of the fitted part (duration None: to the end); default the
+            first opening of a video, the whole synthetic clip.
+        rise: the muscles' activation ramp (s, default :data:`~fitting.problem.OPENING_RISE`).
+        dt_max: the largest time step (s, default the mesh's). max_steps, tolerance, search: the solver.
+        nonsticky: also fit the non-sticky model with the same nuisances and report the L2 ratio.
+        dtype: "float32" or "float64" (needs JAX's 64-bit mode). video: also write ``fitted.mp4``.
+        progress: report on stderr. extra: more entries for ``result.extra`` (and ``params.json``).
+
+    Raises:
+        FitError: bad input or a failed fit (one-line message). OutputError: ``out`` is not writable.
+    """
+    import jax.numpy as jnp
+
+    from analysis import extract, read_csv
+    from jaxlips.io.atomic import check_writable
+    from jaxlips.lips.mesh import mouth_mesh
+
+    from .problem import DEFAULT_NAMES, OPENING_RISE, fit_scene, make_problem, start_values
+    from .synthetic import synthetic_video
+    from .target import Target
+    from .window import aligned_onset, opening_window
+
+    if out is not None:
+        out = Path(out)
+        if out.exists() and not out.is_dir():
+            raise FitError(f"--out {out} exists and is not a folder")
+        check_writable(out, folder=True)  # before the fit, not after
+    rise = OPENING_RISE if rise is None else float(rise)
+    if dt_max is not None and not 0 < dt_max <= 5e-4:
+        raise FitError(f"--dt-max must be in (0, 5e-4] s, got {dt_max}")
+    if not (math.isfinite(tolerance) and tolerance > 0):
+        raise FitError(f"--tolerance must be a positive number, got {tolerance}")
+    if max_steps < 1:
+        raise FitError(f"--max-steps must be at least 1, got {max_steps}")
+    start = dict(start or {})
+    jdtype = jnp.dtype(dtype)
+    truth = None
+    t0 = time.perf_counter()
+    mesh = mouth_mesh(resolution)
+    if source is None:
+        _say(progress, "no input: the built-in demo (a synthetic mouth with known parameters)")
+        sv = synthetic_video(scenario=scenario, resolution=mesh, dtype=jdtype, dt_max=dt_max, rise=rise)
+        target, fps, truth = sv.target, sv.fps, sv.truth
+        names = names or ("glue_strength", "evaporation_rate", "muscle_gain")
+        for n, v in truth.items():
+            start.setdefault(n, 2.0 * v)
+        _say(progress, f"  rendered {len(target.t)} frames at {fps:g} fps, mouth box {sv.box}; true "
+             + ", ".join(f"{k}={v:g}" for k, v in truth.items()))
+    else:
+        path = Path(source)
+        if not path.exists():
+            raise FitError(f"no such file: {path}")
+        if path.suffix.lower() == ".csv":
+            curves = read_csv(path)
+        else:
+            thr = threshold if threshold == "auto" else int(threshold)
+            method = method or ("threshold" if thr != "auto" else "lips")
+            _say(progress, f"extracting the mouth-opening curves of {path} (method {method}) ...")
+            curves = extract(path, box=box, method=method, threshold=thr, teeth=teeth, hull=hull)
+        target = Target.from_curves(curves, source=str(path))
+        fps = float(np.clip(round(1.0 / np.median(np.diff(target.t))), 10, 120))
+        names = names or DEFAULT_NAMES
+        if window is None:
+            window = opening_window(target)
+            _say(progress, f"window: the first opening, {window[0]:g} s for {window[1]:g} s "
+                 "(give --from/--duration to choose another)")
+    if window is not None:
+        target = target.window(*window)
+    scene = fit_scene(scenario, mesh, fps=fps, dtype=jdtype, rise=rise, dt_max=dt_max)
+    problem = make_problem(scene, target, names)
+    given_onset = "onset" in start
+    start = {**start_values(problem), **start}
+    if "onset" in problem.names and source is not None and not given_onset:
+        start["onset"] = aligned_onset(problem, start, target)
+        _say(progress, f"start onset {start['onset']:.3f} s: the model's first opening on the video's")
+    _say(progress, f"fitting {', '.join(problem.names)} on {len(target.t)} frames ({mesh.num_elements} elements, "
+         f"{fps:g} fps)")
+    tol = dict(rtol=tolerance, atol=tolerance)
+    result = fit(problem, start, max_steps=max_steps, search=search, progress=progress, **tol)
+    if progress:
+        print(result.summary())
+    info: dict = {"window": list(window) if window is not None else None}
+    nonsticky_curves = None
+    if nonsticky:
+        ns_scene = fit_scene("nonsticky", mesh, fps=fps, dtype=jdtype, rise=rise, dt_max=dt_max)
+        ns_names = tuple(n for n in problem.names if n in ("onset", "muscle_gain")) or ("muscle_gain",)
+        _say(progress, "comparison: the best non-sticky fit (" + ", ".join(ns_names) + ")")
+        ns_start = {n: result.values[n] for n in ns_names if n in result.values}
+        ns = fit(make_problem(ns_scene, target, ns_names), ns_start or None,
+                 max_steps=min(max_steps, NONSTICKY_MAX_STEPS), progress=progress, search=False, **tol)
+        nonsticky_curves = ns.fitted
+        l2s, l2n = result.l2(), ns.l2()
+        info["nonsticky"] = {"values": ns.values, "l2": l2n, "converged": ns.converged, "message": ns.message}
+        ratio = {m: (l2n[m] / l2s[m] if l2s[m] > 0 else None) for m in l2s}
+        info["l2_ratio_nonsticky_over_sticky"] = ratio
+        _say(progress, ("non-sticky fit: converged" if ns.converged else f"non-sticky fit: NOT converged ({ns.message})")
+             + f" after {ns.iterations} iterations")
+        _say(progress, "L2 to the video, sticky vs non-sticky: " + ", ".join(
+            f"{m} {l2s[m]:.3g} vs {l2n[m]:.3g}" for m in l2s))
+        _say(progress, "L2 ratio non-sticky / sticky (above 1: the sticky model follows the video better; the paper "
+             "found ~2.7): " + ", ".join(f"{m} {r:.2f}" if r is not None else f"{m} n/a" for m, r in ratio.items()))
+    if truth is not None:
+        info["truth"] = truth
+        rel = {k: result.values[k] / v - 1 for k, v in truth.items() if k in result.values}
+        info["relative_error"] = rel
+        if progress:
+            print("recovered vs true: " + ", ".join(
+                f"{k} {result.values[k]:.4g} vs {truth[k]:.4g} ({100 * rel[k]:+.1f} %)" for k in rel))
+    result.extra.update(info)
+    result.extra["scenario"] = scenario
+    result.extra["resolution"] = resolution
+    result.extra["source"] = target.source
+    result.extra.update(extra or {})
+    result.extra["total_wall_time_s"] = time.perf_counter() - t0
+    if not result.converged:
+        _say(progress, f"warning: the fit did not converge ({result.message})")
+    if out is not None:
+        written = write_outputs(out, result, problem, mesh, fps, nonsticky_curves, video=video)
+        _say(progress, f"wrote {out}/" + ", ".join(written))
+    return result
+
+
+def write_outputs(out: Path, result, problem, mesh, fps: float, nonsticky_curves, *, video: bool = False) -> list[str]:
+    """Write ``out``/params.json, curves.csv, fit.png (+ fitted.mp4) all or nothing: into a temporary
+    folder beside ``out``, moved into ``out`` only when every file is complete (params.json last)."""
+    from jaxlips.io.video import write_video
+    from jaxlips.lips.simulate import simulate
+    from jaxlips.render.painter import render_frames
+
+    from .plots import plot_fit
+    from .problem import fitted_scene, unknowns
+
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
+    try:
+        names = list(OUTPUT_FILES)
+        if video:
+            traj = simulate(fitted_scene(problem, unknowns(problem, result.values)), n_frames=problem.n_frames)
+            pos, dam, _ = traj.with_rest()
+            write_video(tmp / "fitted.mp4", render_frames(mesh, pos, dam), fps)
+            names.insert(0, "fitted.mp4")
+        result.write_csv(tmp / "curves.csv", nonsticky=nonsticky_curves)
+        plot_fit(result, tmp / "fit.png", nonsticky=nonsticky_curves, title=result.extra.get("source", ""))
+        result.write_json(tmp / "params.json")
+        out.mkdir(parents=True, exist_ok=True)
+        for n in names:
+            (tmp / n).replace(out / n)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return names

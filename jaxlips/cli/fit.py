@@ -12,7 +12,7 @@ starts where the model's first opening falls on the video's (fitting/window.py).
 
 Outputs (``--out DIR``): params.json, curves.csv, fit.png (and fitted.mp4 with ``--video``). They are
 written to a temporary folder beside DIR and moved in only when everything succeeded, so a failed or
-interrupted run leaves no half-written results. The work itself is :func:`fitting.clip.fit_clip`.
+interrupted run leaves no half-written results. The work itself is :func:`fitting.orchestrate.fit_clip`.
 """
 
 from __future__ import annotations
@@ -99,7 +99,7 @@ def _parse_start(text: str) -> dict[str, float]:
 
 
 def clip_options(args: argparse.Namespace) -> dict:
-    """The keyword arguments of :func:`fitting.clip.fit_clip` from the parsed fit options."""
+    """The keyword arguments of :func:`fitting.orchestrate.fit_clip` from the parsed fit options."""
     window = None
     if args.window_start is not None or args.duration is not None:
         window = (args.window_start or 0.0, args.duration)
@@ -117,7 +117,7 @@ def run_fit(args: argparse.Namespace) -> int:
         import jax
 
         jax.config.update("jax_enable_x64", True)
-    from fitting.clip import fit_clip
+    from fitting.orchestrate import fit_clip
 
     result = fit_clip(args.input, args.out, **clip_options(args))
     return 0 if result.converged else 1

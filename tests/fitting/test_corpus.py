@@ -11,7 +11,7 @@ import time
 import pytest
 
 import fitting
-from fitting.clip import is_complete
+from fitting.orchestrate import is_complete
 from fitting.corpus import clip_names, fit_many, population, read_clip_list
 
 #: a fit of two parameters in one LM step on the coarse mesh: cheap, but every part runs
