@@ -38,3 +38,22 @@ def test_the_niftysim_example_runs(shared, monkeypatch):
     traj = ns["traj"]
     assert traj.u.ndim == 3 and traj.u.shape[2] == 3 and traj.u_final.shape == traj.u.shape[1:]
     assert float(abs(traj.u_final).max()) > 0
+
+
+def test_the_simulate_and_extract_examples_run_as_printed(monkeypatch, tmp_path):
+    """The README's "simulate the paper's single opening, render it and measure it" commands."""
+    import shlex
+
+    from jaxlips.cli import main
+
+    text = README.read_text()
+    block = text[text.index("For example, simulate the paper's single opening"):]
+    block = block[block.index("```") + 3: block.index("```", block.index("```") + 3)]
+    commands = [ln for ln in block.strip().splitlines() if ln.startswith("jaxlips ")]
+    assert [c.split()[1] for c in commands] == ["simulate", "extract"]
+    monkeypatch.chdir(tmp_path)
+    for line in commands:
+        assert main(shlex.split(line)[1:]) == 0, line
+    for f in ("runs/single.npz", "runs/single.json", "runs/single.mp4", "runs/sim.png", "runs/single.csv",
+              "runs/video.png", "runs/sheet.png"):
+        assert (tmp_path / f).stat().st_size > 0, f
