@@ -188,7 +188,8 @@ def _plot_summary(path: Path, rows: list[dict]) -> None:
 
     from jaxlips.io.atomic import atomic_open
 
-    good = [r for r in rows if r.get("status") in ("fitted", "done") and r.get("glue_strength") is not None]
+    good = [r for r in rows if r.get("status") in ("fitted", "done") and r.get("glue_strength") is not None
+            and r.get("evaporation_rate") is not None]
     fig = Figure(figsize=(12, 3.8), layout="constrained")
     FigureCanvasAgg(fig)
     ax, hg, he = fig.subplots(1, 3)

@@ -142,3 +142,27 @@ def test_corpus_with_a_killed_worker_then_reruns(clips, client, tmp_path):
     assert submitted == [good[1]]
     assert [r["status"] for r in third] == ["done", "fitted", "failed"]
     assert (out / "speaker0" / "params.json").stat().st_mtime_ns == stamp
+
+
+def test_ctrl_c_leaves_only_complete_results(clips, client, tmp_path, monkeypatch):
+    """Ctrl-C after the first clip's row: the interrupt reaches the caller, results.csv holds that row
+    only, and no clip folder holds a partial result."""
+    import dask.distributed
+
+    good, bad = clips
+    real = dask.distributed.as_completed
+
+    def interrupted(futures):  # Ctrl-C as soon as the first row has been taken
+        for fut in real(futures):
+            yield fut
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(dask.distributed, "as_completed", interrupted)
+    out = tmp_path / "interrupted"
+    with pytest.raises(KeyboardInterrupt):
+        fit_many([bad, good[0]], out, client=client, progress=False, **OPTIONS)
+    table = _csv_rows(out / "results.csv")
+    assert len(table) == 1 and table[0]["clip"] in ("broken", "speaker0")
+    for d in (out / "broken", out / "speaker0"):
+        if d.exists():
+            assert is_complete(d) or (d / "failed.json").is_file() or not any(d.iterdir())
