@@ -8,12 +8,27 @@ __all__ = ["covariance", "standard_errors"]
 
 
 def covariance(jac: np.ndarray, res: np.ndarray) -> np.ndarray:
-    """Gauss–Newton covariance s² (JᵀJ)⁺ of the parameters, s² = Σr²/(M − P)."""
+    """Gauss–Newton covariance s² (JᵀJ)⁻¹ of the parameters, s² = Σr²/(M − P).
+
+    By the singular values of J: a direction the residuals do not depend on (a singular value at
+    the round-off level of the largest) has infinite variance, so a parameter the data do not
+    determine gets an infinite standard error, not the zero a pseudo-inverse would give it.
+    """
+    jac = np.asarray(jac, dtype=np.float64)
     m, p = jac.shape
     dof = max(m - p, 1)
-    s2 = float(np.sum(res**2)) / dof
-    return s2 * np.linalg.pinv(jac.T @ jac)
-
+    s2 = float(np.sum(np.asarray(res, dtype=np.float64) ** 2)) / dof
+    _, sv, vt = np.linalg.svd(jac, full_matrices=False)
+    tol = (sv.max() if sv.size else 0.0) * max(m, p) * np.finfo(np.float64).eps
+    det = sv > tol
+    cov = (vt[det].T / sv[det] ** 2) @ vt[det]
+    # a parameter with a share of an undetermined direction: infinite variance, undefined correlations
+    touched = (np.abs(vt[~det]) > 1e-6).any(axis=0) if (~det).any() else np.zeros(p, bool)
+    if touched.any():
+        cov[touched, :] = np.nan
+        cov[:, touched] = np.nan
+        cov[touched, touched] = np.inf
+    return s2 * cov
 
 
 
