@@ -122,17 +122,28 @@ FAILED = "failed.json"
 def fit_task(clip: str, out: str, options: dict) -> dict:
     """Fit one clip into ``out`` (a worker's task); returns its row of ``results.csv``. A clip that
     fails gives a row with ``status = "failed"`` and the one-line error (also written to
-    ``out/failed.json``) instead of raising."""
+    ``out/failed.json``) instead of raising. A clip whose result is complete already (a task run
+    again after its worker died, once its row was lost) is not fitted again.
+
+    Each fit compiles its own simulations; the worker's compiled code is dropped after the clip
+    (``jax.clear_caches``): without that a worker's memory grew by ~0.1 GB per clip (measured: two
+    workers at 3.4 and 2.8 GB after ~35 clips each, then an LLVM "Cannot allocate memory")."""
     for k, v in WORKER_ENV.items():  # a worker started by hand: effective if jax is not imported yet
         os.environ.setdefault(k, v)
     # compiled simulations shared by the corpus' worker processes (on one file system)
     os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(Path(out).parent / ".xla-cache"))
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
+    import json
+
+    import jax
+
     from jaxlips.io.json_file import write_json
 
-    from .orchestrate import fit_clip
+    from .orchestrate import fit_clip, is_complete
 
     name = Path(out).name
+    if is_complete(out):
+        return _row_of(json.loads((Path(out) / "params.json").read_text()), clip, name, "done")
     worker = _worker_id()
     t0 = time.perf_counter()
     (Path(out) / FAILED).unlink(missing_ok=True)
@@ -143,6 +154,8 @@ def fit_task(clip: str, out: str, options: dict) -> dict:
                "wall_time_s": time.perf_counter() - t0, "worker": worker}
         write_json(Path(out) / FAILED, row)
         return row
+    finally:
+        jax.clear_caches()
     return _row_of(result.to_dict(), clip, name, "fitted")
 
 
@@ -345,6 +358,7 @@ def _run(client, todo, out: Path, options: dict, rows: dict, say, save) -> None:
             except Exception as exc:  # noqa: BLE001 - e.g. KilledWorker after repeated worker deaths
                 row = {"clip": name, "source": clip, "status": "failed", "converged": False,
                        "error": f"{type(exc).__name__}: {_one_line(exc)}"}
+            fut.release()  # the row is ours: the scheduler need not keep (or recompute) it
             rows[name] = row
             save()
             state = row["status"] if row["status"] != "failed" else f"failed: {row['error']}"

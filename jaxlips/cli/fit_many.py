@@ -12,7 +12,8 @@ bars, and each parameter's distribution).
 
 A rerun skips the clips that have a complete result, and the ones that failed (their error is kept in
 DIR/<clip>/failed.json) unless --retry-failed. A clip that fails does not stop the others; a worker
-killed mid-fit has its clip rerun on another worker; Ctrl-C stops and leaves only complete results.
+killed mid-fit has its clip rerun on another worker; Ctrl-C (or SIGTERM, as a batch system sends it)
+stops and leaves only complete results.
 """
 
 from __future__ import annotations
@@ -59,6 +60,15 @@ def run_fit_many(args: argparse.Namespace) -> int:
         raise JaxlipsError(f"--workers must be at least 1, got {args.workers}")
     if args.scheduler and args.workers is not None:
         raise JaxlipsError("--workers sets the local cluster's size; with --scheduler the cluster has its own workers")
-    rows = fit_many(clips, args.out, scheduler=args.scheduler, workers=args.workers, retry_failed=args.retry_failed,
-                    **clip_options(args))
+    import signal
+
+    def terminate(signum, frame):  # a batch system's SIGTERM stops the corpus as Ctrl-C does
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, terminate)
+    try:
+        rows = fit_many(clips, args.out, scheduler=args.scheduler, workers=args.workers,
+                        retry_failed=args.retry_failed, **clip_options(args))
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     return 0 if all(r["status"] != "failed" for r in rows) else 1
