@@ -206,23 +206,30 @@ def _plot_summary(path: Path, rows: list[dict]) -> None:
     fig = Figure(figsize=(12, 3.8), layout="constrained")
     FigureCanvasAgg(fig)
     ax, hg, he = fig.subplots(1, 3)
+    def log_bar(v, se):  # the fit is in log space: v·exp(±SE/v), capped at a factor e³ for the plot
+        sig = min(3.0, (se or 0.0) / v) if se is not None and np.isfinite(se) else 3.0
+        return [[v - v * math.exp(-sig)], [v * math.exp(sig) - v]]
+
     for r in good:
-        ax.errorbar(r["glue_strength"], r["evaporation_rate"], xerr=r.get("glue_strength_stderr") or 0,
-                    yerr=r.get("evaporation_rate_stderr") or 0, fmt="o" if r.get("converged") else "x", ms=4,
-                    color="C0" if r.get("converged") else "C3", alpha=0.8, lw=0.8)
+        g, e = r["glue_strength"], r["evaporation_rate"]
+        ax.errorbar(g, e, xerr=log_bar(g, r.get("glue_strength_stderr")), yerr=log_bar(e, r.get("evaporation_rate_stderr")),
+                    fmt="o" if r.get("converged") else "x", ms=4, color="C0" if r.get("converged") else "C3",
+                    alpha=0.6, lw=0.6)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
     ax.set_xlabel("glue strength")
     ax.set_ylabel("evaporation rate (1/s)")
     n_failed = sum(r.get("status") == "failed" for r in rows)
-    ax.set_title(f"{len(good)} clips fitted ({sum(bool(r.get('converged')) for r in good)} converged, "
-                 f"x: not), {n_failed} failed", fontsize=9)
+    ax.set_title(f"{len(good)} clips ({sum(bool(r.get('converged')) for r in good)} converged, x: not; "
+                 f"{n_failed} failed); bars ±1 SE in log, ≤ e³", fontsize=8)
     ax.grid(alpha=0.3)
     for a, name, label in ((hg, "glue_strength", "glue strength"), (he, "evaporation_rate", "evaporation rate (1/s)")):
         vals = [r[name] for r in good if r.get("converged") and r.get(name) is not None]
         if vals:
             a.hist(vals, bins=max(5, min(30, len(vals) // 2)), color="C0", alpha=0.8)
         pop = population(rows, name)
-        a.set_title(label + (f": weighted mean {pop['weighted_mean']:.3g}, χ²/dof {pop['chi2_per_dof']:.2g}"
-                             if "chi2_per_dof" in pop else ""), fontsize=9)
+        a.set_title((f"weighted mean {pop['weighted_mean']:.3g}, χ²/dof {pop['chi2_per_dof']:.2g} "
+                     f"({pop['n']} clips)") if "chi2_per_dof" in pop else label, fontsize=8)
         a.set_xlabel(label)
         a.set_ylabel("clips")
         a.grid(alpha=0.3)
