@@ -244,7 +244,7 @@ def fit_clip(
     from jaxlips.io.atomic import check_writable
     from jaxlips.lips.mesh import mouth_mesh
 
-    from .problem import DEFAULT_NAMES, OPENING_RISE, fit_scene, make_problem, start_values
+    from .problem import DEFAULT_NAMES, OPENING_RISE, fit_scene, make_problem
     from .synthetic import synthetic_video
     from .target import Target
     from .window import aligned_onset, opening_window

@@ -52,6 +52,8 @@ The simulation itself: :mod:`jaxlips.lips.simulate`; its time step: :mod:`jaxlip
 
 from __future__ import annotations
 
+import dataclasses
+
 import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
@@ -136,8 +138,7 @@ class Scene(eqx.Module):
             unknown = [k for k in values if k not in PARAMETER_INFO]
             if unknown:
                 raise ValueError(f"unknown parameter(s) {', '.join(unknown)}: use {', '.join(PARAMETER_INFO)}")
-            params = eqx.tree_at(lambda p: [getattr(p, k) for k in values], params or LipParameters(),
-                                 list(values.values()), is_leaf=lambda x: x is None)
+            params = dataclasses.replace(params or LipParameters(), **values)
         return apply_parameters(self, params or LipParameters())
 
     def parameters(self, names=None) -> LipParameters:

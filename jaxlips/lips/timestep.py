@@ -114,8 +114,9 @@ def default_time_step(mesh: LipMesh, formulation: str = "scaled") -> float:
         return DEFAULT_DT[name]
     from jaxlips.lips.scene import make_scene  # the scene is built from this module's default step
 
-    probe = make_scene(mesh, dt_max=0.5 * tissue_time_step(mesh)[0], dtype=jnp.float32)
-    return min(tissue_time_step(mesh)[0], STABLE_STEP_SHARE * stable_time_step(probe))
+    tissue_dt = tissue_time_step(mesh)[0]
+    probe = make_scene(mesh, dt_max=0.5 * tissue_dt, dtype=jnp.float32)
+    return min(tissue_dt, STABLE_STEP_SHARE * stable_time_step(probe))
 
 
 @eqx.filter_jit
