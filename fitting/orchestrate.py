@@ -19,6 +19,7 @@ so its presence marks a complete result (:func:`is_complete`).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import shutil
 import sys
@@ -34,15 +35,22 @@ import optimistix as optx
 
 from jaxlips.lips.parameters import PARAMETER_INFO
 
-from .covariance import standard_errors
+from .covariance import DEFAULT_METHOD, METHODS, standard_errors
 from .errors import FitError
 from .jacobian import residual_function
 from .problem import FitProblem, residuals, simulated_curves, start_values, unknowns, values_of
 from .result import FitResult
-from .search import search_start
+from .search import search_candidates
 from .solver import LevenbergMarquardt, final_residuals_and_jacobian, solve_message, termination_norm
 
-__all__ = ["fit", "fit_clip", "write_outputs", "is_complete", "NONSTICKY_MAX_STEPS", "OUTPUT_FILES"]
+__all__ = ["fit", "fit_clip", "write_outputs", "is_complete", "NONSTICKY_MAX_STEPS", "OUTPUT_FILES", "DEFAULT_STARTS",
+           "DEFAULT_BLUR"]
+
+
+#: LM runs of a fit with a start search (from the search's best distinct points, see :func:`fit`)
+DEFAULT_STARTS = 3
+#: σ (frames) of the coarse stage's smoothing of the curves over time (see :func:`fit`)
+DEFAULT_BLUR = 2.0
 
 
 def _interp_curves(problem: FitProblem, y) -> np.ndarray:
@@ -56,6 +64,52 @@ def _print_progress(entry: dict) -> None:
           file=sys.stderr, flush=True)
 
 
+def _lm_runs(problem, candidates, fn, solver, max_steps, n_search, progress, history_of,
+             label: str = "loss") -> list[dict]:
+    """Levenberg–Marquardt from each (unknowns, loss) candidate; the runs that stayed finite, each with
+    its solution, end, residuals, Jacobian there, loss and its iterations' history."""
+    runs = []
+    for k, (y_start, start_loss) in enumerate(candidates):
+        history = history_of.new()
+        if n_search:
+            history.append({"iteration": -1, "loss": start_loss, "step_size": float("nan"), **values_of(y_start)})
+            if callable(progress):
+                progress(history[-1])
+        if progress is True and len(candidates) > 1:
+            pars = ", ".join(f"{n}={v:.5g}" for n, v in values_of(y_start).items())
+            print(f"  Levenberg-Marquardt from start {k + 1}/{len(candidates)} ({label} {start_loss:.6e}): {pars}",
+                  file=sys.stderr, flush=True)
+        sol = optx.least_squares(
+            fn, solver, y_start, args=problem, options=dict(jac="fwd"), max_steps=max_steps, throw=False
+        )
+        y = sol.value
+        if not all(np.isfinite(float(v)) for v in jax.tree_util.tree_leaves(y)):
+            if len(candidates) == 1:
+                raise FitError(f"the fit diverged (parameters became non-finite: {values_of(y)})")
+            continue
+        res, jac = final_residuals_and_jacobian(sol)
+        if not (np.all(np.isfinite(res)) and np.all(np.isfinite(jac))):
+            if len(candidates) == 1:
+                raise FitError("the fit diverged: the residuals or their Jacobian are NaN/inf at the end")
+            continue
+        runs.append(dict(sol=sol, y=y, res=res, jac=jac, history=history, start=values_of(y_start), index=k,
+                         loss=0.5 * float(np.sum(np.asarray(res, np.float64) ** 2))))
+    if not runs:
+        raise FitError("the fit diverged from every start (parameters or residuals became non-finite)")
+    return runs
+
+
+class _History:
+    """Where the solver's per-iteration reports go: the current run's list."""
+
+    def __init__(self):
+        self.current: list[dict] = []
+
+    def new(self) -> list[dict]:
+        self.current = []
+        return self.current
+
+
 def fit(
     problem: FitProblem,
     start: dict[str, float] | None = None,
@@ -65,6 +119,9 @@ def fit(
     atol: float = 1e-3,
     progress: bool | Callable[[dict], None] = True,
     search: bool = True,
+    starts: int = DEFAULT_STARTS,
+    blur: float = DEFAULT_BLUR,
+    covariance_method: str = DEFAULT_METHOD,
 ) -> FitResult:
     """Fit ``problem.names`` by Levenberg–Marquardt; ``start`` (natural values by name) defaults to
     the scene's values (:func:`~fitting.problem.start_values`).
@@ -76,8 +133,25 @@ def fit(
     (:class:`LevenbergMarquardt`). On a real video 1e-2 is enough (its standard errors are tens of
     per cent).
 
-    ``search``: first pick the best point of a log grid around the start (:func:`search_start`;
-    the glue strength and evaporation rate, 0.45x to 2.2x, then 0.82x to 1.22x), then run LM from there.
+    ``search``: first run a log grid around the start (:func:`~fitting.search.search_candidates`; the
+    glue strength and evaporation rate, 0.45x to 2.2x, then 0.82x to 1.22x), then run LM from its
+    ``starts`` best distinct points and keep the end with the lowest loss. Why several: the loss has
+    local minima where LM stops and reports success — measured on synthetic clips (4 LM runs from
+    random starts within 2x of the truth), ends with 30–60x the best loss, 13–23 % off in glue
+    strength, while the best end was within 2 % — so one start lands in a wrong basin on some clips.
+    The runs' ends are in ``result.extra["lm_starts"]`` (their losses those of the coarse stage when
+    ``blur``); ``iterations`` counts the steps of all.
+
+    ``blur`` (σ in frames, with ``search``): the search and those runs see the curves smoothed over
+    time (:func:`~fitting.problem.blur_matrix`, simulated and target alike), then LM on the curves as
+    they are runs from each of their ends, and the lowest loss of these wins. Why: the zipper opens the mouth column by
+    column, so the width steps, and a break moving across a frame time changes the residual at once:
+    the loss is rugged on a scale of a few per cent, with small local minima that stop LM. Measured
+    on synthetic clips from a start 2× off: (g, φ) = (0.12, 60) came back at (0.119, 41.0) without
+    the coarse stage and at (0.119, 59.6) with it; (0.095, 140) at (0.205, 182) and at (0.095, 140).
+
+    ``covariance_method``: how the standard errors are estimated (:mod:`fitting.covariance`; default
+    the autocorrelation-robust sandwich, ``"gauss-newton"`` the plain s² (JᵀJ)⁻¹).
 
     Progress: one line per iteration on stderr (loss, step size, parameters), or a callable given
     each iteration's dict. A fit that does not converge within ``max_steps`` is returned with
@@ -89,7 +163,7 @@ def fit(
     y0 = unknowns(problem, start, jnp.float64 if jax.config.jax_enable_x64 else None)
     report_to = progress if callable(progress) else (_print_progress if progress else None)
     counts = {"res": 0, "jac": 0}
-    history: list[dict] = []
+    history_of = _History()  # the current LM run's reported iterations
 
     def on_res():
         counts["res"] += 1
@@ -99,7 +173,7 @@ def fit(
 
     def report(step, loss, step_size, y):
         entry = {"iteration": int(step), "loss": float(loss), "step_size": float(step_size), **values_of(y)}
-        history.append(entry)
+        history_of.current.append(entry)
         if report_to is not None:
             report_to(entry)
 
@@ -112,34 +186,46 @@ def fit(
     start_res = np.asarray(jax.jit(residuals)(y0, problem))
     if not np.all(np.isfinite(start_res)):
         raise FitError("the simulation at the start values produced NaN/inf; choose other start values")
-    y_lm, n_search = y0, 0
+    coarse = dataclasses.replace(problem, blur=float(blur)) if search and blur > 0 else problem
+    if coarse is problem:
+        known = 0.5 * float(np.sum(start_res.astype(np.float64) ** 2))  # θ0 ran already: not again
+    else:
+        known = 0.5 * float(np.sum(np.asarray(jax.jit(residuals)(y0, coarse), np.float64) ** 2))
+    candidates, n_search = [(y0, known)], 0
     if search:
         def search_progress(i, n, loss):
             if progress is True and i % 5 == 0 and i < n:
                 print(f"  start search: {i}/{n} simulations", file=sys.stderr, flush=True)
 
-        known = 0.5 * float(np.sum(start_res.astype(np.float64) ** 2))  # θ0 ran already: not again
-        y_lm, search_loss, n_search = search_start(problem, y0, progress=search_progress, start_loss=known)
-        if n_search:
-            history.append({"iteration": -1, "loss": search_loss, "step_size": float("nan"), **values_of(y_lm)})
-            if progress is True:
-                pars = ", ".join(f"{n}={v:.5g}" for n, v in values_of(y_lm).items())
-                print(f"  start search: best of {n_search} simulations  loss {search_loss:.6e}  {pars}",
-                      file=sys.stderr, flush=True)
-            elif callable(progress):
-                progress(history[-1])
-    sol = optx.least_squares(
-        fn, solver, y_lm, args=problem, options=dict(jac="fwd"), max_steps=max_steps, throw=False
-    )
-    y = sol.value
-    if not all(np.isfinite(float(v)) for v in jax.tree_util.tree_leaves(y)):
-        raise FitError(f"the fit diverged (parameters became non-finite: {values_of(y)})")
-    res, jac = final_residuals_and_jacobian(sol)
+        found, n_search = search_candidates(coarse, y0, progress=search_progress, start_loss=known, k=starts)
+        if found:
+            candidates = found
+        if n_search and progress is True:
+            pars = ", ".join(f"{n}={v:.5g}" for n, v in values_of(candidates[0][0]).items())
+            print(f"  start search: best of {n_search} simulations  loss {candidates[0][1]:.6e}  {pars}",
+                  file=sys.stderr, flush=True)
+    if coarse is not problem and progress is True:
+        print(f"  coarse stage: the curves smoothed over {blur:g} frames (the loss's small local minima "
+              "smoothed away)", file=sys.stderr, flush=True)
+    runs = _lm_runs(coarse, candidates, fn, solver, max_steps, n_search, progress, history_of)
+    if coarse is not problem:  # the fine stage: the curves as they are, from every coarse end
+        if progress is True:
+            print("  fine stage: the curves as measured, from each end of the coarse stage", file=sys.stderr, flush=True)
+        fine = _lm_runs(problem, [(r["y"], r["loss"]) for r in runs], fn, solver, max_steps, 0, progress, history_of,
+                        label="its loss in the coarse stage")
+        for f in fine:
+            f["history"] = runs[f["index"]]["history"] + [{**h, "iteration": h["iteration"] + 1000} for h in f["history"]]
+        coarse_runs, runs = runs, fine
+    else:
+        coarse_runs = runs
     wall = time.perf_counter() - t0
-    if not (np.all(np.isfinite(res)) and np.all(np.isfinite(jac))):
-        raise FitError("the fit diverged: the residuals or their Jacobian are NaN/inf at the end")
+    best = min(runs, key=lambda r: r["loss"])
+    sol, y, res, jac, history = best["sol"], best["y"], best["res"], best["jac"], best["history"]
+    every_run = coarse_runs + (runs if runs is not coarse_runs else [])
+    iterations = sum(int(r["sol"].stats.get("num_steps", 0)) for r in every_run)
     values = values_of(y)
-    stderr, corr = standard_errors(jac, res, problem.names, values, lambda n: PARAMETER_INFO[n].positive)
+    stderr, corr = standard_errors(jac, res, problem.names, values, lambda n: PARAMETER_INFO[n].positive,
+                                   method=covariance_method, blocks=int(problem.target.shape[0]))
     converged = bool(sol.result == optx.RESULTS.successful)
     return FitResult(
         names=problem.names,
@@ -149,7 +235,7 @@ def fit(
         correlation=corr,
         converged=converged,
         message=solve_message(sol),
-        iterations=int(sol.stats.get("num_steps", len(history))),
+        iterations=iterations,
         n_residual_evals=counts["res"] + 1 + n_search,  # + the start and the search evaluations
         n_jacobian_evals=counts["jac"],
         wall_time=wall,
@@ -160,7 +246,13 @@ def fit(
         fitted=_interp_curves(problem, y),
         start_curves=_interp_curves(problem, y0),
         residuals=res,
+        jacobian=np.asarray(jac),
+        stderr_method=covariance_method,
         history=history,
+        extra=({"lm_starts": [{"start": r["start"], "values": values_of(r["y"]), "loss": r["loss"],
+                               "converged": bool(r["sol"].result == optx.RESULTS.successful)} for r in coarse_runs]}
+               if len(coarse_runs) > 1 else {})
+        | ({"coarse_stage_blur_frames": float(blur)} if coarse is not problem else {}),
     )
 
 
@@ -214,6 +306,9 @@ def fit_clip(
     video: bool = False,
     progress: bool = True,
     extra: dict | None = None,
+    truth: dict[str, float] | None = None,
+    stderr_method: str = DEFAULT_METHOD,
+    starts: int = DEFAULT_STARTS,
 ):
     """Fit one clip; returns the :class:`~fitting.result.FitResult` (its ``extra`` holds the window,
     the non-sticky comparison, the truth of the demo and the wall time).
@@ -234,6 +329,9 @@ def fit_clip(
         nonsticky: also fit the non-sticky model with the same nuisances and report the L2 ratio.
         dtype: "float32" or "float64" (needs JAX's 64-bit mode). video: also write ``fitted.mp4``.
         progress: report on stderr. extra: more entries for ``result.extra`` (and ``params.json``).
+        truth: the synthetic demo's true values (default :data:`fitting.synthetic.TRUE_PARAMETERS`).
+        stderr_method: the standard errors' covariance method (:data:`fitting.covariance.METHODS`).
+        starts: LM runs from the start search's best distinct points (:func:`fit`).
 
     Raises:
         FitError: bad input or a failed fit (one-line message). OutputError: ``out`` is not writable.
@@ -247,7 +345,7 @@ def fit_clip(
     from .problem import DEFAULT_NAMES, OPENING_RISE, fit_scene, make_problem
     from .synthetic import synthetic_video
     from .target import Target
-    from .window import aligned_onset, opening_window
+    from .window import ORIGIN_MARGIN, aligned_onset, opening_window, simulation_origin
 
     if out is not None:
         out = Path(out)
@@ -259,16 +357,20 @@ def fit_clip(
         raise FitError(f"--dt-max must be in (0, 5e-4] s, got {dt_max}")
     if not (math.isfinite(tolerance) and tolerance > 0):
         raise FitError(f"--tolerance must be a positive number, got {tolerance}")
+    if stderr_method not in METHODS:
+        raise FitError(f"--stderr must be one of {', '.join(METHODS)}, got {stderr_method!r}")
     if max_steps < 1:
         raise FitError(f"--max-steps must be at least 1, got {max_steps}")
+    if starts < 1:
+        raise FitError(f"--starts must be at least 1, got {starts}")
     start = dict(start or {})
     jdtype = jnp.dtype(dtype)
-    truth = None
+    given_truth, truth = truth, None
     t0 = time.perf_counter()
     mesh = mouth_mesh(resolution)
     if source is None:
         _say(progress, "no input: the built-in demo (a synthetic mouth with known parameters)")
-        sv = synthetic_video(scenario=scenario, resolution=mesh, dtype=jdtype, dt_max=dt_max, rise=rise)
+        sv = synthetic_video(scenario=scenario, resolution=mesh, dtype=jdtype, dt_max=dt_max, rise=rise, truth=given_truth)
         target, fps, truth = sv.target, sv.fps, sv.truth
         names = names or ("glue_strength", "evaporation_rate", "muscle_gain")
         for n, v in truth.items():
@@ -302,20 +404,26 @@ def fit_clip(
     if "onset" in problem.names and source is not None and not given_onset:
         start["onset"] = aligned_onset(problem, start, target)
         _say(progress, f"start onset {start['onset']:.3f} s: the model's first opening on the video's")
+    origin = simulation_origin(target, start.get("onset", float(scene.muscles.onset)),
+                               ORIGIN_MARGIN if "onset" in problem.names else 0.0)
+    if origin != 0:
+        problem = make_problem(scene, target, names, origin=origin)
+        _say(progress, f"the simulation starts at rest at {origin:.3f} s (clip time), with the moisture of that time")
     _say(progress, f"fitting {', '.join(problem.names)} on {len(target.t)} frames ({mesh.num_elements} elements, "
          f"{fps:g} fps)")
     tol = dict(rtol=tolerance, atol=tolerance)
-    result = fit(problem, start, max_steps=max_steps, search=search, progress=progress, **tol)
+    result = fit(problem, start, max_steps=max_steps, search=search, progress=progress,
+                 covariance_method=stderr_method, starts=starts, **tol)
     if progress:
         print(result.summary())
-    info: dict = {"window": list(window) if window is not None else None}
+    info: dict = {"window": list(window) if window is not None else None, "simulation_start": origin}
     nonsticky_curves = None
     if nonsticky:
         ns_scene = fit_scene("nonsticky", mesh, fps=fps, dtype=jdtype, rise=rise, dt_max=dt_max)
         ns_names = tuple(n for n in problem.names if n in ("onset", "muscle_gain")) or ("muscle_gain",)
         _say(progress, "comparison: the best non-sticky fit (" + ", ".join(ns_names) + ")")
         ns_start = {n: result.values[n] for n in ns_names if n in result.values}
-        ns = fit(make_problem(ns_scene, target, ns_names), ns_start or None,
+        ns = fit(make_problem(ns_scene, target, ns_names, origin=origin), ns_start or None,
                  max_steps=min(max_steps, NONSTICKY_MAX_STEPS), progress=progress, search=False, **tol)
         nonsticky_curves = ns.fitted
         l2s, l2n = result.l2(), ns.l2()

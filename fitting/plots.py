@@ -19,7 +19,7 @@ _LABELS = {"area": "area / W²", "width": "width / W", "height": "height / W"}
 
 
 def search_start_values(result: FitResult) -> dict[str, float] | None:
-    """The point Levenberg–Marquardt began from when a start search ran (the search's best point,
+    """The point the best Levenberg–Marquardt run began from when a start search ran (a search point,
     history entry ``iteration == -1``), else None: the fit began from ``result.start``."""
     for h in result.history:
         if h.get("iteration") == -1 and all(n in h for n in result.names):
@@ -69,7 +69,7 @@ def fit_figure(result: FitResult, *, nonsticky: np.ndarray | None = None, title:
     se = np.array([result.stderr[n] for n in names]) / np.abs(ref)
     p.errorbar(x, fitted, yerr=2 * se, fmt="o", color="C0", capsize=4, label="fitted ± 2 SE", gid="fitted", zorder=6)
     p.plot(x, np.array([began[n] for n in names]) / ref, "s", color="C1", ms=7, mfc="none",
-           label="start of the fit (best point of the start search)" if searched is not None else "start of the fit",
+           label="start of the fit (the start search point of the best LM run)" if searched is not None else "start of the fit",
            gid="start")
     if searched is not None:
         p.plot(x, np.array([result.start[n] for n in names]) / ref, "x", color="C2", ms=7,

@@ -7,7 +7,7 @@ the positive parameters: glue strength, evaporation rate, muscle gain; the onset
 (:meth:`~jaxlips.lips.scene.Scene.with_parameters`), under the same names all the way. Nuisance
 parameters, and why:
 
-* ``onset`` (s) — when the muscles start pulling, relative to the first video frame. A video does not
+* ``onset`` (s) — when the muscles start pulling, on the clip's clock (0 at its first frame). A video does not
   start at the instant the mouth starts to open, and without a time shift no parameter of the
   saliva can match the curves' timing.
 * ``muscle_gain`` — the muscles' strength (m/s², force per unit nodal mass). A real mouth opens wider
@@ -19,7 +19,12 @@ Residual vector: for each metric m in (area, width, height), (sim_m(t_k) − vid
 stacked over the T video frames, where s_m is the largest value of the video's curve and w_m a user
 weight (default 1). The simulated curves go through the measurement model (:mod:`fitting.measurement`).
 The simulation keeps one state per video-rate frame of the scene (``scene.fps``); its curves, with the
-closed mouth at t = 0 prepended, are interpolated linearly to the video's times.
+closed mouth at the simulation's start prepended, are interpolated linearly to the video's times.
+
+Time: everything is on the clip's clock (0 at its first frame). The simulation starts at rest at
+``origin`` (``scene.time_origin``, at or before the target's first frame, before 0 when the muscles
+pulled before the clip starts), and the moisture there is M₀ − φ·origin: a window late in a clip is fitted with the moisture of its time, and the
+muscles' ``onset`` is a clip time.
 """
 
 from __future__ import annotations
@@ -64,8 +69,7 @@ __all__ = [
 #: within two or three frames and a break only tells the product g·s(M(t)) at one instant; with a
 #: 1 s ramp the zipper runs in stages over ~0.3 s (the stretch rises slowly, the front stalls between
 #: columns), the stages sample the breaking threshold at different moistures, and the glue strength
-#: and the evaporation rate can be told apart (measured: the Gauss–Newton correlation of the two
-#: falls from 0.999 to the value in the closing note of the fitting issue).
+#: and the evaporation rate can be told apart. ``jaxlips simulate --rise 1`` renders a preset with it.
 OPENING_RISE = 1.0
 #: What a fit of a real video fits by default: the two saliva parameters and two nuisances.
 DEFAULT_NAMES = ("glue_strength", "evaporation_rate", "onset", "muscle_gain")
@@ -91,7 +95,7 @@ class FitProblem(eqx.Module):
         outline: the mouth outline of the scene's mesh (for the soft metrics).
         t: (T,) target times (s). target: (3, T) target curves. scale: (3,) weights / metric scales.
         names: the fitted parameters, in :class:`LipParameters` order.
-        n_frames: frames simulated (covering the last target time).
+        n_frames: frames simulated from ``scene.time_origin`` (covering the last target time).
         tau, visible_gap: soft-metric settings (see :func:`jaxlips.render.profile.profile_metrics`).
         work_width: the target's analysis work width (px) for the measurement model; None: compare
             the soft metrics as they are.
@@ -107,6 +111,7 @@ class FitProblem(eqx.Module):
     tau: float = eqx.field(static=True, default=1e-4)
     visible_gap: float = eqx.field(static=True, default=VISIBLE_GAP)
     work_width: float | None = eqx.field(static=True, default=None)
+    blur: float = eqx.field(static=True, default=0.0)
 
     @property
     def num_residuals(self) -> int:
@@ -122,10 +127,13 @@ def make_problem(
     tau: float = 1e-4,
     visible_gap: float = VISIBLE_GAP,
     measurement: bool = True,
+    origin: float = 0.0,
 ) -> FitProblem:
     """Set up a fit of ``names`` (fields of :class:`LipParameters`) so that ``scene`` matches ``target``.
 
-    ``measurement``: pass the simulated curves through the analysis' measurement model."""
+    ``measurement``: pass the simulated curves through the analysis' measurement model. ``origin``:
+    the clip time (s) where the simulation starts at rest (at most the target's first frame time; it may
+    be negative)."""
     names = tuple(names)
     unknown = [n for n in names if n not in PARAMETER_INFO]
     if unknown:
@@ -135,10 +143,13 @@ def make_problem(
     w = np.asarray(weights, dtype=np.float64)
     if w.shape != (3,) or np.any(w < 0) or not np.any(w > 0):
         raise FitError(f"weights must be 3 non-negative numbers (area, width, height), got {weights}")
-    n_frames = max(2, math.ceil(target.duration * scene.fps - 1e-9))
+    origin = float(origin)
+    if not origin <= target.start + 1e-9:
+        raise FitError(f"the simulation must start at or before the first frame ({target.start:g} s), got {origin:g} s")
+    n_frames = max(2, math.ceil((target.end - origin) * scene.fps - 1e-9))
     dtype = scene.dtype
     return FitProblem(
-        scene=scene,
+        scene=scene.starting_at(origin),
         outline=MouthOutline.of(scene.mesh),
         t=jnp.asarray(target.t, dtype),
         target=jnp.asarray(target.values, dtype),
@@ -187,7 +198,8 @@ def fitted_scene(problem: FitProblem, y: LipParameters) -> Scene:
 
 
 def simulated_curves(problem: FitProblem, y: LipParameters) -> tuple[Array, Array]:
-    """Simulate at ``y``: times (F+1,) from 0 and the soft metric curves (3, F+1) (area, width, height)."""
+    """Simulate at ``y``: times (F+1,) from the origin and the soft metric curves (3, F+1) (area, width,
+    height)."""
     traj = simulate(fitted_scene(problem, y), n_frames=problem.n_frames, check_finite=False)
 
     def metrics(p, d):
@@ -198,14 +210,27 @@ def simulated_curves(problem: FitProblem, y: LipParameters) -> tuple[Array, Arra
     if problem.work_width is not None:
         curves = measured(curves, problem.work_width)
     curves = jnp.concatenate([jnp.zeros((3, 1), curves.dtype), curves], axis=1)
-    times = jnp.concatenate([jnp.zeros(1, traj.time.dtype), traj.time])
+    times = jnp.concatenate([jnp.reshape(traj.origin, (1,)).astype(traj.time.dtype), traj.time])
     return times, curves
 
 
+def blur_matrix(n: int, sigma: float, dtype=jnp.float32) -> Array:
+    """(n, n) row-normalised Gaussian smoothing over frames (σ in frames; rows renormalised at the
+    ends, so a constant stays constant)."""
+    i = np.arange(n)
+    w = np.exp(-0.5 * ((i[:, None] - i[None]) / sigma) ** 2)
+    return jnp.asarray(w / w.sum(1, keepdims=True), dtype)
+
+
 def residuals(y: LipParameters, problem: FitProblem) -> Array:
-    """The (3T,) weighted residual vector at the unknowns ``y`` (see the module docstring)."""
+    """The (3T,) weighted residual vector at the unknowns ``y`` (see the module docstring); with
+    ``problem.blur`` σ > 0 frames, the simulated and target curves are both smoothed over time first
+    (:func:`blur_matrix`: the coarse stage of :func:`fitting.orchestrate.fit`)."""
     times, curves = simulated_curves(problem, y)
     sim = jax.vmap(lambda c: jnp.interp(problem.t, times, c))(curves)  # (3, T)
+    diff = sim - problem.target
+    if problem.blur > 0:
+        diff = diff @ blur_matrix(diff.shape[1], problem.blur, diff.dtype).T
     dtype = jax.tree_util.tree_leaves(y)[0].dtype
     # in the unknowns' dtype: a float32 problem stays float32 when x64 is on (optimistix needs one structure)
-    return ((sim - problem.target) * problem.scale[:, None]).reshape(-1).astype(dtype)
+    return (diff * problem.scale[:, None]).reshape(-1).astype(dtype)

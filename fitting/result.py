@@ -15,6 +15,15 @@ from .target import FITTED_METRICS
 
 __all__ = ["FitResult"]
 
+#: how params.json names each covariance method (fitting.covariance)
+_METHOD_TEXT = {
+    "ar1": "ar1: sandwich with the residuals of each metric an AR(1) process in time, correlated across "
+           "metrics (fitting.covariance)",
+    "hac": "hac: Newey-West sandwich over the frames' autocorrelated residuals (Bartlett kernel, Andrews "
+           "bandwidth; fitting.covariance)",
+    "gauss-newton": "gauss-newton: s^2 (J^T J)^-1, independent residuals (fitting.covariance)",
+}
+
 
 @dataclass
 class FitResult:
@@ -22,15 +31,18 @@ class FitResult:
 
     Attributes:
         names: fitted parameters. values, start: natural values at the end and at the start.
-        stderr: standard errors from the Gauss–Newton covariance s² (JᵀJ)⁻¹ (s² = SSR/(M − P)),
-            mapped to natural units (delta method: se(x) = x · se(log x) for log-fitted ones).
+        stderr: standard errors by ``stderr_method`` (:mod:`fitting.covariance`: the
+            Newey–West sandwich by default), mapped to natural units (delta method:
+            se(x) = x · se(log x) for log-fitted ones).
         correlation: (P, P) correlation matrix of the fitted parameters.
         converged: whether Levenberg–Marquardt met its tolerances. message: optimistix's result.
         iterations: LM steps taken. n_residual_evals / n_jacobian_evals: simulations run (a Jacobian is
             one batched forward-mode run with P tangents).
         wall_time: seconds. loss, start_loss: ½ Σ r² at the end and at the start.
         t: (T,) target times. target, fitted, start_curves: (3, T) area, width, height curves.
-        residuals: (3T,) weighted residuals at the end. history: one dict per LM iteration.
+        residuals: (3T,) weighted residuals at the end. jacobian: (3T, P) their Jacobian w.r.t. the
+            unknowns there (log values for the positive parameters). stderr_method: the covariance
+            method of ``stderr``. history: one dict per LM iteration.
     """
 
     names: tuple[str, ...]
@@ -51,6 +63,8 @@ class FitResult:
     fitted: np.ndarray
     start_curves: np.ndarray
     residuals: np.ndarray
+    jacobian: np.ndarray | None = None
+    stderr_method: str = "hac"
     history: list[dict] = field(default_factory=list)
     extra: dict = field(default_factory=dict)
 
@@ -72,6 +86,7 @@ class FitResult:
         out.update(
             parameters=list(self.names),
             start=self.start,
+            stderr_method=_METHOD_TEXT.get(self.stderr_method, self.stderr_method),
             correlation=np.asarray(self.correlation).tolist(),
             converged=self.converged,
             message=self.message,

@@ -11,7 +11,7 @@ from jaxlips.lips.parameters import PARAMETER_INFO
 
 from .problem import FitProblem, residuals
 
-__all__ = ["search_start", "batched_by_default", "SEARCH_LEVELS", "SEARCHED"]
+__all__ = ["search_start", "search_candidates", "batched_by_default", "SEARCH_LEVELS", "SEARCHED", "DISTINCT"]
 
 #: Factors tried for each searched parameter before Levenberg–Marquardt: a coarse log grid around the
 #: start (0.45x to 2.2x, steps of ~1.5x), then a finer one around the coarse grid's best point (steps of
@@ -20,6 +20,9 @@ __all__ = ["search_start", "batched_by_default", "SEARCH_LEVELS", "SEARCHED"]
 SEARCH_LEVELS = ((0.45, 0.67, 1.0, 1.5, 2.2), (0.82, 1.0, 1.22))
 #: The parameters the start search varies (the physical ones; nuisances stay at their start).
 SEARCHED = ("glue_strength", "evaporation_rate")
+#: Two candidates of :func:`search_candidates` differ by at least this in some searched log value
+#: (a factor 1.35: more than one step of the fine grid).
+DISTINCT = 0.3
 
 
 def batched_by_default() -> bool:
@@ -36,6 +39,17 @@ def _batched_residuals(points, problem):
 
 def search_start(problem: FitProblem, y0, levels=SEARCH_LEVELS, searched=SEARCHED, *, progress=None,
                  start_loss=None, batched: bool | None = None):
+    """The best point of the nested grids (see :func:`search_candidates`).
+    Returns (unknowns, loss there, number of simulations)."""
+    found, n_sims = search_candidates(problem, y0, levels, searched, progress=progress, start_loss=start_loss,
+                                      batched=batched, k=1)
+    if not found:
+        return y0, None, n_sims
+    return found[0][0], found[0][1], n_sims
+
+
+def search_candidates(problem: FitProblem, y0, levels=SEARCH_LEVELS, searched=SEARCHED, *, progress=None,
+                      start_loss=None, batched: bool | None = None, k: int = 1):
     """The best point of nested log grids around θ0: at each level, each searched parameter times
     each factor of the level (all combinations; the others as they are), centred on the best point so
     far. Why: the loss of a sticky mouth is V-shaped around the optimum and not convex far from it —
@@ -51,16 +65,22 @@ def search_start(problem: FitProblem, y0, levels=SEARCH_LEVELS, searched=SEARCHE
     each point. ``start_loss``: the loss at θ0 if known (the fit has it), so that θ0 is not run again.
     ``batched``: run each level's points as one ``vmap`` batch (default :func:`batched_by_default`:
     on an accelerator); the result is the same.
-    Returns (unknowns, loss there, number of simulations).
+
+    ``k``: how many candidates to return — the best points of all those run, each differing from
+    every better one by at least :data:`DISTINCT` in some searched log value (starts for LM in
+    different basins: the loss has local minima where LM stops, see :func:`fitting.orchestrate.fit`).
+    Returns ([(unknowns, loss), …] best first, number of simulations).
     """
+    n_best = int(k)
     theta0, unravel = ravel_pytree(y0)
     idx = [i for i, n in enumerate(problem.names) if n in searched and PARAMETER_INFO[n].positive]
     if not idx or not levels:
-        return y0, None, 0
+        return [], 0
     res = jax.jit(residuals)
     batched = batched_by_default() if batched is None else bool(batched)
     best = np.asarray(theta0, dtype=np.float64)
     best_loss, n_sims = start_loss, 0
+    seen = [] if start_loss is None else [(best.copy(), float(start_loss))]
     grids_per_level = []
     for factors in levels:
         logs = np.log(np.asarray(factors, dtype=np.float64))
@@ -85,7 +105,14 @@ def search_start(problem: FitProblem, y0, levels=SEARCH_LEVELS, searched=SEARCHE
             n_sims += 1
             if progress is not None:
                 progress(n_sims, n_total, losses[k])
-        k = int(np.argmin(losses))
-        if best_loss is None or losses[k] < best_loss:
-            best, best_loss = pts[k], float(losses[k])
-    return unravel(jnp.asarray(best, theta0.dtype)), best_loss, n_sims
+        seen.extend((pt.copy(), float(loss)) for pt, loss in zip(pts, losses))
+        j = int(np.argmin(losses))
+        if best_loss is None or losses[j] < best_loss:
+            best, best_loss = pts[j], float(losses[j])
+    chosen: list[tuple[np.ndarray, float]] = []
+    for pt, loss in sorted(seen, key=lambda e: e[1]):
+        if len(chosen) == n_best or not np.isfinite(loss):
+            break
+        if all(np.max(np.abs(pt[idx] - c[idx])) >= DISTINCT for c, _ in chosen):
+            chosen.append((pt, loss))
+    return [(unravel(jnp.asarray(pt, theta0.dtype)), loss) for pt, loss in chosen], n_sims

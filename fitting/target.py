@@ -21,7 +21,8 @@ class Target:
     """Target curves on the video's own time stamps.
 
     Attributes:
-        t: (T,) frame times (s), strictly increasing, starting where the video starts.
+        t: (T,) frame times (s) on the clip's clock (0 at its first frame), strictly increasing; a
+            window (:meth:`window`) keeps them.
         values: (3, T) largest-opening area (/W²), width (/W) and height (/W) per frame.
         count: (T,) number of openings (reported, not fitted).
         source: where the curves came from (a path or a description).
@@ -54,7 +55,8 @@ class Target:
         return Target(t=t - t[0], values=values, count=count, source=source, work_width=_work_width(curves))
 
     def window(self, start: float = 0.0, duration: float | None = None) -> "Target":
-        """The frames with ``start ≤ t ≤ start + duration``, times shifted to start at 0."""
+        """The frames with ``start ≤ t ≤ start + duration``, on the clip's clock (times unchanged: the
+        moisture and the muscles' onset of a fit are clip times)."""
         end = np.inf if duration is None else start + duration
         keep = (self.t >= start - 1e-9) & (self.t <= end + 1e-9)
         if keep.sum() < 3:
@@ -63,10 +65,16 @@ class Target:
         values, count = self.values[:, keep], self.count[keep]
         if not np.any(count > 0) or values[0].max() <= 0:
             raise FitError(f"{self.source or 'curves'}: no mouth opening in the window [{start:g}, {end:g}] s")
-        return Target(t=t - t[0], values=values, count=count, source=self.source, work_width=self.work_width)
+        return Target(t=t, values=values, count=count, source=self.source, work_width=self.work_width)
 
     @property
-    def duration(self) -> float:
+    def start(self) -> float:
+        """The first frame's clip time (s)."""
+        return float(self.t[0])
+
+    @property
+    def end(self) -> float:
+        """The last frame's clip time (s)."""
         return float(self.t[-1])
 
     def scales(self) -> np.ndarray:

@@ -12,6 +12,12 @@ rule (moved here from the research notebook, where it was tuned on the TaL and G
 * :func:`aligned_onset`: the muscles' onset that puts the model's first opening on the video's: one
   simulation from onset 0 tells how long the model takes to open, and the onset is the video's
   opening time less that delay.
+* :func:`simulation_origin`: where the fit's simulation starts at rest — :data:`ORIGIN_MARGIN` s
+  before the start onset (the muscles are off before it, so a mouth at rest there is the mouth the
+  clip shows), not later than the window's first frame. All times are the clip's (0 at its first
+  frame): the moisture at the window is the moisture of its time. An onset before the clip's first
+  frame (a mouth already opening when the video starts) puts the origin before 0 too: the muscles'
+  pull before the first frame is simulated, not skipped, and the moisture there is M₀ − φt > M₀.
 """
 
 from __future__ import annotations
@@ -24,7 +30,7 @@ from .target import Target
 
 __all__ = [
     "REST_FRAMES", "OPEN_FRAMES", "MIN_WIDTH", "LEAD", "MAX_DURATION", "is_open", "first_opening",
-    "opening_window", "aligned_onset",
+    "opening_window", "aligned_onset", "ORIGIN_MARGIN", "simulation_origin",
 ]
 
 #: closed frames required before an opening counts as the first (the mouth at rest)
@@ -37,6 +43,9 @@ MIN_WIDTH = 0.02
 LEAD = 0.15
 #: the longest window (s): one opening of speech lasts ~0.1–0.4 s
 MAX_DURATION = 0.45
+#: seconds the fit's simulation starts before the start onset (the fit may move the onset earlier by
+#: this much before the model starts with its muscles already pulling)
+ORIGIN_MARGIN = 0.2
 
 
 def is_open(count, width) -> np.ndarray:
@@ -94,3 +103,10 @@ def aligned_onset(problem: FitProblem, values: dict[str, float], target: Target,
     if not opened.any():
         raise FitError(f"{target.source or 'the video'}: no frame wider than {MIN_WIDTH} W to align the onset to")
     return float(target.t[np.argmax(opened)]) - delay
+
+
+def simulation_origin(target: Target, onset: float, margin: float = ORIGIN_MARGIN) -> float:
+    """The clip time (s) where a fit of ``target`` with start ``onset`` starts its simulation at rest:
+    ``min(onset − margin, target.start)``, rounded down to whole ms (see the module doc; ``margin`` 0
+    when the onset is not fitted)."""
+    return float(np.floor(1e3 * min(onset - margin, target.start) + 1e-6) / 1e3)

@@ -56,15 +56,24 @@ def add_fit_options(p: argparse.ArgumentParser, *, corpus: bool = False) -> None
                         "default: the first opening)")
     p.add_argument("--duration", type=float, default=None,
                    help="length of the fitted window (s; default: to the end if --from is given, else the first opening)")
-    p.add_argument("--rise", type=float, default=None, help="muscle activation ramp (s; default 1.0)")
+    p.add_argument("--rise", type=float, default=None,
+                   help="muscle activation ramp (s; default 1.0, the presets' ramp)")
     p.add_argument("--dt-max", type=float, default=None,
                    help="largest time step (s; default the mesh's, set by its tissue: coarse 1.9e-4, medium "
                         "1.25e-4, paper 1.02e-4)")
     p.add_argument("--no-search", action="store_true", help="start LM at the start values (no grid search first)")
+    p.add_argument("--starts", type=int, default=3,
+                   help="Levenberg-Marquardt runs, from the best distinct points of the start search; the lowest "
+                        "loss wins (default 3; 1 is about 3x faster and sometimes stops in a wrong local minimum)")
     p.add_argument("--video", action="store_true", help="also render the fitted mouth to DIR/fitted.mp4")
     p.add_argument("--no-nonsticky", action="store_true", help="skip the comparison fit of the non-sticky model")
     p.add_argument("--dtype", choices=("float32", "float64"), default="float32",
                    help="floating-point precision of the simulations (default float32)")
+    p.add_argument("--stderr", choices=("hac", "ar1", "gauss-newton"), default="hac",
+                   help="how the standard errors are estimated: 'hac' (default: Newey-West, residuals correlated "
+                        "from frame to frame), 'ar1' (the residuals an AR(1) process) or 'gauss-newton' "
+                        "(independent residuals); on synthetic clips none covers the truth as often as claimed "
+                        "(benchmarks/coverage_study.py)")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -109,6 +118,7 @@ def clip_options(args: argparse.Namespace) -> dict:
         box=args.box, method=args.method, threshold=args.threshold, teeth=args.teeth, hull=args.hull,
         window=window, rise=args.rise, dt_max=args.dt_max, max_steps=args.max_steps, tolerance=args.tolerance,
         search=not args.no_search, nonsticky=not args.no_nonsticky, dtype=args.dtype, video=args.video,
+        stderr_method=args.stderr, starts=args.starts,
     )
 
 

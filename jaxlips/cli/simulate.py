@@ -112,6 +112,7 @@ def run_scenario(
         "hard": bool(scene.hard),
         "tau": float(scene.tau),
         "muscle_gain": float(scene.muscles.gain),
+        "rise": float(scene.muscles.rise),
         "wall_time_s": wall,
         "saliva_broken_frame": frame.tolist(),
         "saliva_broken_time": [None if np.isnan(x) else float(x) for x in tb],
@@ -206,6 +207,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                         f"(default {HELP_LAMBDA_MAX:g})")
     p.add_argument("--initial-moisture", type=float, default=None, metavar="M",
                    help="saliva moisture at t = 0, in moisture units (default 100, the critical moisture)")
+    p.add_argument("--rise", type=float, default=None, metavar="S",
+                   help="muscle activation ramp in s (default the presets' 0.25; 'jaxlips fit' ramps over 1.0, "
+                        "so --rise 1 renders a video with the ramp the fit assumes)")
     p.add_argument("--dtype", choices=("float32", "float64"), default="float32",
                    help="floating-point precision of the simulation (default float32)")
     p.add_argument(
@@ -234,6 +238,8 @@ def run_simulate(args: argparse.Namespace) -> int:
         raise JaxlipsError(f"--duration must be positive, got {args.duration}")
     if not args.fps > 0:
         raise JaxlipsError(f"--fps must be positive, got {args.fps}")
+    if args.rise is not None and not args.rise > 0:
+        raise JaxlipsError(f"--rise must be positive, got {args.rise}")
     if args.out is not None:  # every output location is checked before the simulation runs
         check_writable(args.out, folder=True)
     for path in (args.video, args.plot, args.overlay):
@@ -258,6 +264,7 @@ def run_simulate(args: argparse.Namespace) -> int:
             evaporation_rate=args.evaporation_rate,
             lambda_max=args.lambda_max,
             initial_moisture=args.initial_moisture,
+            **({} if args.rise is None else {"rise": args.rise}),
         )
     except ValueError as exc:
         raise JaxlipsError(str(exc)) from exc

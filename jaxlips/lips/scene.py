@@ -86,7 +86,10 @@ class Scene(eqx.Module):
         glue_strength: the glue strength g of the base layer (fit). glue_pattern: (S,) glue relative to
             it (1 on the base layer; the glue field is their product). lambda_max: λ_max (fit).
         moisture: :class:`~jaxlips.lips.moisture.Moisture`. muscles: :class:`~jaxlips.lips.muscles.MuscleSet`.
-        tau: damage temperature τ. initial_damage: (S,) damage at t = 0.
+        tau: damage temperature τ. initial_damage: (S,) damage at the first state.
+        time_origin: the clip time (s) of the first state, the mouth at rest: the muscles' onset and
+            the moisture M(t) = M₀ − φt are on the clip's clock, so a run that starts at a later
+            instant (a fit of a window of a clip) sees the moisture of that instant.
         upper_contour, lower_contour: (C,) front-edge node ids (left → right).
         corners: (2, 3), mouth_width: natural mouth width (m).
         fps, steps_per_frame: video rate and steps per frame (dt = model.dt).
@@ -107,6 +110,7 @@ class Scene(eqx.Module):
     muscles: MuscleSet
     tau: Array
     initial_damage: Array
+    time_origin: Array
     upper_contour: Array
     lower_contour: Array
     corners: Array
@@ -145,6 +149,10 @@ class Scene(eqx.Module):
         """The scene's current parameter values (default: all) as a LipParameters."""
         return scene_parameters(self, names)
 
+    def starting_at(self, time_origin: float) -> "Scene":
+        """The scene run from the clip time ``time_origin`` (s) on, at rest there."""
+        return eqx.tree_at(lambda s: s.time_origin, self, jnp.asarray(time_origin, self.dtype))
+
 
 def make_scene(
     mesh: LipMesh | str = "paper",
@@ -168,6 +176,7 @@ def make_scene(
     damping: float = DAMPING,
     dtype=jnp.float32,
     formulation: str = "scaled",
+    time_origin: float = 0.0,
 ) -> Scene:
     """Build a :class:`Scene`.
 
@@ -187,6 +196,7 @@ def make_scene(
         formulation: ``"scaled"`` (default: selective mass scaling of the slit row, the step set by
             the tissue) or ``"reference"`` (the saliva as plain solid elements, lumped masses; needs
             Δt ≤ ~2e-5 s).
+        time_origin: the clip time (s) of the first (rest) state; see :class:`Scene`.
 
     Raises:
         UnstableTimeStepError: Δt above the element estimate of the elements that set it (every
@@ -256,6 +266,7 @@ def make_scene(
         muscles=muscles,
         tau=f(tau if float(tau) > 0 else DEFAULT_TAU),
         initial_damage=f(np.full(n_s, 1.0 if broken else 0.0)),
+        time_origin=f(time_origin),
         upper_contour=jnp.asarray(mesh.upper_contour, jnp.int32),
         lower_contour=jnp.asarray(mesh.lower_contour, jnp.int32),
         corners=f(mesh.corners),

@@ -36,7 +36,9 @@ class SceneTrajectory(eqx.Module):
         damage: (F, S) saliva damage. time: (F,) frame times (s). gap: (F, C) opening per contour
             column (:func:`contour_gap`). moisture: (F, S). threshold: (F, S) λ_c.
         max_stretch: (F, S) running max of λ − λ_c. first_nonfinite_step: first bad step or −1.
-        nodes: (N, 3) reference nodes. initial_damage: (S,) the damage at t = 0.
+        nodes: (N, 3) reference nodes. initial_damage: (S,) the damage at the first (rest) state.
+        origin: the clip time (s) of the rest state (``scene.time_origin``); frame k is at
+            ``origin + (k + 1)/fps``.
     """
 
     u: Array
@@ -49,6 +51,7 @@ class SceneTrajectory(eqx.Module):
     first_nonfinite_step: Array
     nodes: Array
     initial_damage: Array
+    origin: Array
 
     def positions(self) -> Array:
         """(F, N, 3) deformed node positions (m)."""
@@ -56,12 +59,12 @@ class SceneTrajectory(eqx.Module):
 
     def with_rest(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """NumPy positions (F+1, N, 3), damage (F+1, S) and times (F+1,) with the rest frame (t = 0)
-        first: what a video of the run shows, from the closed mouth on."""
+        first (at :attr:`origin`): what a video of the run shows, from the closed mouth on."""
         nodes = np.asarray(self.nodes)
         pos = np.concatenate([nodes[None], nodes[None] + np.asarray(self.u)])
         damage = np.asarray(self.damage)
         dam = np.concatenate([np.asarray(self.initial_damage, damage.dtype)[None], damage])
-        t = np.concatenate([[0.0], np.asarray(self.time, float)])
+        t = np.concatenate([[float(self.origin)], np.asarray(self.time, float)])
         return pos, dam, t
 
 
@@ -92,12 +95,13 @@ def _run(scene: Scene, n_frames: int, spf: int, hard: bool, progress: bool = Fal
     glue = scene.glue
     ones = jnp.ones(n_tissue, dtype)
     inertia = scene.inertia
+    origin = scene.time_origin
 
     def threshold(t):
         return break_threshold(glue, scene.moisture.stickiness_at(t, hard=hard), scene.lambda_max)
 
     def force(u, aux: _Aux, n):
-        t = n.astype(dtype) * dt
+        t = origin + n.astype(dtype) * dt
         f_int, f_def = kernel_force(kernel, u, jnp.concatenate([ones, 1.0 - aux.damage]))
         lam = layer_stretch(f_def[:, :, n_tissue:], normal)
         lam_c = threshold(t)
@@ -115,17 +119,18 @@ def _run(scene: Scene, n_frames: int, spf: int, hard: bool, progress: bool = Fal
                                     constrain=constrain)
 
     def save(s, k):
-        t_end = ((k + 1) * spf).astype(dtype) * dt
+        t_end = origin + ((k + 1) * spf).astype(dtype) * dt
         m = scene.moisture.at(t_end, hard=hard)
         return s.u.T, s.aux.damage, s.aux.excess, jnp.broadcast_to(m, s.aux.damage.shape), threshold(t_end)
 
     d0 = scene.initial_damage
     state = init(jnp.zeros((3, model.num_nodes), dtype), _Aux(d0, jnp.full_like(d0, -jnp.inf)))
     state, (u, damage, excess, moist, thr) = rollout(step, state, n_frames, spf, save, progress=progress)
-    time = (jnp.arange(1, n_frames + 1) * spf).astype(dtype) * dt
+    time = origin + (jnp.arange(1, n_frames + 1) * spf).astype(dtype) * dt
     return SceneTrajectory(
         u=u, damage=damage, time=time, gap=contour_gap(scene, u), moisture=moist, threshold=thr,
         max_stretch=excess, first_nonfinite_step=state.bad, nodes=model.nodes, initial_damage=d0,
+        origin=origin,
     )
 
 
@@ -139,7 +144,7 @@ def simulate(
     check_finite: bool = True,
     progress: bool = False,
 ) -> SceneTrajectory:
-    """Run the scene from rest for ``duration`` seconds (or ``n_frames`` frames), one state per frame.
+    """Run the scene from rest (at ``scene.time_origin``) for ``duration`` seconds (or ``n_frames`` frames), one state per frame.
 
     Args:
         scene: the scene. duration: simulated time (s), rounded to whole frames (at least one).

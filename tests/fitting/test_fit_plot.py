@@ -52,7 +52,7 @@ def test_fit_png_marks_truth_and_the_real_start(tmp_path):
     (guess,) = _artist(fig, "guess")
     assert np.allclose(guess.get_ydata(), 2.0)
     labels = _labels(fig)
-    assert "true value" in labels and "start of the fit (best point of the start search)" in labels
+    assert "true value" in labels and "start of the fit (the start search point of the best LM run)" in labels
     assert "initial guess (before the start search)" in labels and "start" not in labels
     assert "(true 0.08)" in fig._suptitle.get_text()
     assert plot_fit(_result(), tmp_path / "fit.png").stat().st_size > 1000

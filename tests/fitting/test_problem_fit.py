@@ -99,7 +99,7 @@ def test_batched_tangents_give_the_columns_of_single_jvps(problem, mesh):
 
 
 def test_fit_result_residuals_and_stderr_are_those_at_the_fitted_values(problem):
-    """The result's residuals and Gauss–Newton errors come from the solver's last accepted step (no
+    """The result's residuals and standard errors come from the solver's last accepted step (no
     extra simulation): they must equal the residuals and the covariance recomputed at the values
     (float64, two LM steps from a start off in the evaporation rate)."""
     from fitting import fit
@@ -110,7 +110,7 @@ def test_fit_result_residuals_and_stderr_are_those_at_the_fitted_values(problem)
     assert abs(r.values["evaporation_rate"] - 60.0) > 1e-6  # θ moved
     np.testing.assert_allclose(r.residuals, np.asarray(jax.jit(residuals)(y, problem)), rtol=1e-7, atol=1e-10)
     jac = np.asarray(jax.jit(jacobian)(problem, y))
-    se = np.sqrt(np.diag(covariance(jac, r.residuals)))
+    se = np.sqrt(np.diag(covariance(jac, r.residuals, method=r.stderr_method, blocks=3)))
     np.testing.assert_allclose([r.stderr[n] / r.values[n] for n in problem.names], se, rtol=1e-6)
     assert r.n_jacobian_evals == r.iterations and r.n_residual_evals == 1  # the start; no search
 
@@ -119,7 +119,7 @@ def test_covariance_of_a_linear_model_is_the_textbook_one():
     rng = np.random.default_rng(0)
     jac = rng.normal(size=(50, 2))
     res = rng.normal(scale=0.1, size=50)
-    cov = covariance(jac, res)
+    cov = covariance(jac, res, method="gauss-newton")
     expected = (res @ res) / 48 * np.linalg.inv(jac.T @ jac)
     np.testing.assert_allclose(cov, expected, rtol=1e-12)
 
@@ -175,13 +175,16 @@ def test_fit_refuses_non_finite_start_values(problem):
         fit(problem, {"evaporation_rate": -1.0, "muscle_gain": 80.0}, progress=False, search=False)
 
 
-def test_target_window_shifts_times_and_refuses_empty_windows():
+def test_target_window_keeps_clip_times_and_refuses_empty_windows():
+    """A window keeps the clip's clock (issue #14: a window late in a clip was simulated from t = 0
+    with the moisture of t = 0 and the mouth at rest at the window's start)."""
     t = np.arange(20) / 25.0
     values = np.zeros((3, 20))
     values[:, 10:] = 0.1
     target = Target(t=t, values=values, count=(values[0] > 0).astype(int), work_width=180.0)
     w = target.window(0.2, 0.4)
-    assert w.t[0] == 0 and np.isclose(w.t[-1], 0.4) and w.work_width == 180.0
+    assert np.isclose(w.start, 0.2) and np.isclose(w.end, 0.6) and w.work_width == 180.0
+    np.testing.assert_array_equal(w.t, t[5:16])
     np.testing.assert_array_equal(w.values, values[:, 5:16])
     with pytest.raises(FitError, match="no mouth opening in the window"):
         target.window(0.0, 0.3)
@@ -263,3 +266,54 @@ def test_no_package_name_is_also_a_submodule():
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr[-2000:]
+
+
+def test_a_window_late_in_a_clip_is_simulated_on_the_clips_clock(mesh):
+    """The problem of a window simulates from its origin at rest with the moisture of that time: its
+    residuals equal those of the same window simulated from t = 0 when the muscles start after the
+    origin (nothing moves before the onset), and an origin after the window's start is refused."""
+    scene, _ = scenario_scene("single", mesh, fps=30, hard=False, evaporation_rate=100.0, dtype=jnp.float64)
+    t = np.arange(18) / 30
+    values = np.stack([np.linspace(0, 0.1, 18), np.linspace(0, 0.9, 18), np.linspace(0, 0.25, 18)])
+    target = Target(t=t, values=values, count=np.r_[0, np.ones(17)]).window(0.3, 0.3)
+    names = ("evaporation_rate", "onset", "muscle_gain")
+    start = {"evaporation_rate": 100.0, "onset": 0.2, "muscle_gain": 80.0}
+    whole, late = make_problem(scene, target, names), make_problem(scene, target, names, origin=0.1)
+    assert whole.n_frames == 17 and late.n_frames == 14 and float(late.scene.time_origin) == pytest.approx(0.1)
+    r_whole = np.asarray(jax.jit(residuals)(unknowns(whole, start), whole))
+    r_late = np.asarray(jax.jit(residuals)(unknowns(late, start), late))
+    assert np.abs(r_whole).max() > 0.1  # the lips open in the window
+    np.testing.assert_allclose(r_late, r_whole, atol=1e-6)
+    with pytest.raises(FitError, match="must start at or before the first frame"):
+        make_problem(scene, target, names, origin=0.35)
+
+
+def test_the_simulation_starts_before_the_onset_on_the_clips_clock():
+    """The origin is ORIGIN_MARGIN before a fitted onset (LM may move it earlier), never after the
+    window's first frame, and before 0 when the muscles pulled before the clip began (the mouth was
+    opening already: that pull is simulated, not dropped); with the onset not fitted no margin."""
+    from fitting.window import ORIGIN_MARGIN, simulation_origin
+
+    t = np.arange(30) / 60.0 + 1.0  # a window from 1.0 s
+    target = Target(t=t, values=np.ones((3, 30)), count=np.ones(30))
+    assert simulation_origin(target, 0.9) == pytest.approx(0.9 - ORIGIN_MARGIN)
+    assert simulation_origin(target, 1.3) == pytest.approx(1.0)  # not after the first frame
+    assert simulation_origin(target, -0.3) == pytest.approx(-0.3 - ORIGIN_MARGIN)
+    assert simulation_origin(target, 0.9, margin=0.0) == pytest.approx(0.9)
+
+
+def test_the_coarse_stage_smooths_the_residuals_over_frames(problem):
+    """``blur`` σ: the residuals are the plain ones smoothed over time by a row-normalised Gaussian
+    (a constant stays constant), metric by metric."""
+    import dataclasses
+
+    from fitting.problem import blur_matrix
+
+    b = np.asarray(blur_matrix(8, 1.5, jnp.float64))
+    np.testing.assert_allclose(b.sum(1), 1.0, rtol=1e-12)
+    assert np.all(np.diff(b[3]) [:2] > 0) and b[3].argmax() == 3  # a bump centred on its frame
+    y = unknowns(problem, {"evaporation_rate": 80.0, "muscle_gain": 90.0})
+    plain = np.asarray(residuals(y, problem)).reshape(3, -1)
+    smooth = np.asarray(residuals(y, dataclasses.replace(problem, blur=1.5))).reshape(3, -1)
+    np.testing.assert_allclose(smooth, plain @ b.T, rtol=1e-10, atol=1e-14)
+    assert not np.allclose(smooth, plain)

@@ -1,4 +1,5 @@
-"""The start search: batched (one vmap per level, the accelerator path) and serial give the same point."""
+"""The start search: batched (one vmap per level, the accelerator path) and serial give the same point;
+its candidates for several LM runs are the best distinct points."""
 
 from __future__ import annotations
 
@@ -6,13 +7,20 @@ import numpy as np
 
 import fitting
 import jaxlips
-from fitting.search import batched_by_default, search_start
+import pytest
+from jax.flatten_util import ravel_pytree
+
+from fitting.search import DISTINCT, batched_by_default, search_candidates, search_start
 
 
-def test_batched_search_agrees_with_serial_on_cpu():
+@pytest.fixture(scope="module")
+def problem():
     sv = fitting.synthetic_video(duration=0.6)
     scene = fitting.fit_scene("single", jaxlips.mouth_mesh("coarse"), fps=60)
-    problem = fitting.make_problem(scene, sv.target, ("glue_strength", "evaporation_rate"))
+    return fitting.make_problem(scene, sv.target, ("glue_strength", "evaporation_rate"))
+
+
+def test_batched_search_agrees_with_serial_on_cpu(problem):
     y0 = fitting.unknowns(problem, {"glue_strength": 0.16, "evaporation_rate": 200.0})
     levels = ((0.5, 1.0),)
     serial = search_start(problem, y0, levels, batched=False)
@@ -22,3 +30,22 @@ def test_batched_search_agrees_with_serial_on_cpu():
     a, b = fitting.values_of(serial[0]), fitting.values_of(batched[0])
     assert a == b and a != fitting.values_of(y0)  # the same grid point, and one that moved
     np.testing.assert_allclose(serial[1], batched[1], rtol=1e-4)
+
+
+def test_candidates_are_the_best_distinct_points(problem):
+    """k candidates, best first, each at least DISTINCT (log) from every better one; the first is
+    the search's best point; every candidate's loss is the loss of its point."""
+    y0 = fitting.unknowns(problem, {"glue_strength": 0.16, "evaporation_rate": 200.0})
+    levels = ((0.5, 0.7, 1.0),)
+    found, n = search_candidates(problem, y0, levels, k=3)
+    assert n == 9 and len(found) == 3
+    losses = [loss for _, loss in found]
+    assert losses == sorted(losses)
+    best = search_start(problem, y0, levels)
+    assert fitting.values_of(found[0][0]) == fitting.values_of(best[0]) and found[0][1] == best[1]
+    pts = [np.asarray(ravel_pytree(y)[0], float) for y, _ in found]
+    for i in range(3):
+        for j in range(i):
+            assert np.max(np.abs(pts[i] - pts[j])) >= DISTINCT - 1e-9
+    r = np.asarray(fitting.residuals(found[2][0], problem), float)
+    np.testing.assert_allclose(0.5 * np.sum(r**2), found[2][1], rtol=1e-4)

@@ -242,3 +242,23 @@ def test_simulate_records_its_formulation_and_step(tmp_path, reference):
     assert summary["stable_dt_estimate"] == STABLE_DT[summary["formulation"]]["coarse"]
     for key in ("saliva_broken_frame", "max_opening_per_frame", "wall_time_s", "steps_per_frame"):
         assert key in summary
+
+
+def test_simulate_rise_sets_the_activation_ramp(tmp_path):
+    """``--rise`` renders a preset with another activation ramp (the fit's 1 s): the scene's ramp,
+    recorded in the summary (the default is the presets' 0.25 s); a ramp ≤ 0 is refused."""
+    from jaxlips.errors import JaxlipsError
+
+    parser = argparse.ArgumentParser()
+    add_parser(parser.add_subparsers(dest="command"))
+    argv = ["simulate", "single", "--resolution", "coarse", "--duration", "0.05", "--out", str(tmp_path)]
+    args = parser.parse_args(argv + ["--rise", "1.0"])
+    assert args.func(args) == 0
+    summary = json.loads((tmp_path / "single.json").read_text())
+    assert summary["rise"] == 1.0
+    args = parser.parse_args(argv)
+    assert args.func(args) == 0
+    assert json.loads((tmp_path / "single.json").read_text())["rise"] == 0.25
+    with pytest.raises(JaxlipsError, match="--rise must be positive"):
+        bad = parser.parse_args(argv + ["--rise", "0"])
+        bad.func(bad)
