@@ -21,7 +21,7 @@ Two estimates of the covariance of the unknowns θ from the Jacobian J (M × P) 
 Which one: on regressions with AR(1) residuals of known truth (``tests/fitting/test_covariance.py``,
 ρ = 0.85, 40 frames × 3 metrics) ±2 SE covered the truth 44 % of the time with ``"gauss-newton"``,
 60 % with ``"hac"`` (the Bartlett kernel truncates a long correlation: the known small-sample
-failure of HAC) and ~88 % with ``"ar1"``. On the fits of 20 synthetic clips through the whole
+failure of HAC) and 86 % with ``"ar1"``. On the fits of 20 synthetic clips through the whole
 render → OpenCV → fit chain (``benchmarks/coverage_study.py``) the residuals are not an AR(1)
 process (lag-1 correlations −0.5 to 0.8, a few large misfits where a column breaks a frame early or
 late) and ``"hac"`` covered most often: glue strength 50 %, evaporation rate 55 % (``"ar1"`` 40 % /
