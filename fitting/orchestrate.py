@@ -207,22 +207,20 @@ def fit(
     if coarse is not problem and progress is True:
         print(f"  coarse stage: the curves smoothed over {blur:g} frames (the loss's small local minima "
               "smoothed away)", file=sys.stderr, flush=True)
-    runs = _lm_runs(coarse, candidates, fn, solver, max_steps, n_search, progress, history_of)
+    coarse_runs = _lm_runs(coarse, candidates, fn, solver, max_steps, n_search, progress, history_of)
+    fine_runs = []
     if coarse is not problem:  # the fine stage: the curves as they are, from every coarse end
         if progress is True:
             print("  fine stage: the curves as measured, from each end of the coarse stage", file=sys.stderr, flush=True)
-        fine = _lm_runs(problem, [(r["y"], r["loss"]) for r in runs], fn, solver, max_steps, 0, progress, history_of,
-                        label="its loss in the coarse stage")
-        for f in fine:
-            f["history"] = runs[f["index"]]["history"] + [{**h, "iteration": h["iteration"] + 1000} for h in f["history"]]
-        coarse_runs, runs = runs, fine
-    else:
-        coarse_runs = runs
+        fine_runs = _lm_runs(problem, [(r["y"], r["loss"]) for r in coarse_runs], fn, solver, max_steps, 0, progress,
+                             history_of, label="its loss in the coarse stage")
+        for f in fine_runs:
+            f["history"] = coarse_runs[f["index"]]["history"] + [{**h, "iteration": h["iteration"] + 1000}
+                                                                 for h in f["history"]]
     wall = time.perf_counter() - t0
-    best = min(runs, key=lambda r: r["loss"])
+    best = min(fine_runs or coarse_runs, key=lambda r: r["loss"])
     sol, y, res, jac, history = best["sol"], best["y"], best["res"], best["jac"], best["history"]
-    every_run = coarse_runs + (runs if runs is not coarse_runs else [])
-    iterations = sum(int(r["sol"].stats.get("num_steps", 0)) for r in every_run)
+    iterations = sum(int(r["sol"].stats.get("num_steps", 0)) for r in coarse_runs + fine_runs)
     values = values_of(y)
     stderr, corr = standard_errors(jac, res, problem.names, values, lambda n: PARAMETER_INFO[n].positive,
                                    method=covariance_method, blocks=int(problem.target.shape[0]))

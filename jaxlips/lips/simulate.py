@@ -179,5 +179,6 @@ def simulate(
         except jax.errors.ConcretizationTypeError:
             bad = -1
         if bad >= 0:
-            raise SimulationError(f"the sticky-lip simulation produced NaN/inf at step {bad} (t = {bad * scene.dt:.6g} s)")
+            t_bad = float(scene.time_origin) + bad * scene.dt
+            raise SimulationError(f"the sticky-lip simulation produced NaN/inf at step {bad} (t = {t_bad:.6g} s)")
     return traj
