@@ -81,19 +81,23 @@ def ar1_correlation(res: np.ndarray, blocks: int) -> float:
 
 
 def covariance(jac: np.ndarray, res: np.ndarray, *, method: str = DEFAULT_METHOD, blocks: int = 1,
-               bandwidth: int | None = None) -> np.ndarray:
+               bandwidth: int | None = None, penalty_rows: int = 0) -> np.ndarray:
     """Covariance (P, P) of the unknowns by ``method`` (see the module doc).
 
     ``blocks``: the number K of metric blocks the M residuals are made of (M = K·T, metric-major);
     ``"ar1"`` and ``"hac"`` correlate their frames. ``bandwidth``: L for ``"hac"`` (default: Andrews'
-    rule).
+    rule). ``penalty_rows``: the last rows are a penalty (the activation's smoothness), not data: they
+    enter the curvature H = JᵀJ (a prior that holds the knots), not the scatter of the data's scores
+    nor s².
     """
     if method not in METHODS:
         raise ValueError(f"unknown covariance method {method!r}: use one of {', '.join(METHODS)}")
     jac = np.asarray(jac, dtype=np.float64)
     res = np.asarray(res, dtype=np.float64)
-    m, p = jac.shape
     h_inv, touched = _inverse_parts(jac)
+    if penalty_rows:
+        jac, res = jac[:-penalty_rows], res[:-penalty_rows]
+    m, p = jac.shape
     if method != "gauss-newton" and m % blocks:
         raise ValueError(f"{m} residuals do not split into {blocks} blocks of frames")
     if method == "gauss-newton":
@@ -124,11 +128,11 @@ def covariance(jac: np.ndarray, res: np.ndarray, *, method: str = DEFAULT_METHOD
 
 
 def standard_errors(jac: np.ndarray, res: np.ndarray, names, values: dict[str, float], positive, *,
-                    method: str = DEFAULT_METHOD, blocks: int = 1) -> tuple[dict, np.ndarray]:
+                    method: str = DEFAULT_METHOD, blocks: int = 1, penalty_rows: int = 0) -> tuple[dict, np.ndarray]:
     """Standard errors of the natural values (delta method: value · SE(log value) for the positive
     ones) and the correlation matrix, from the Jacobian w.r.t. the unknowns (in ``names`` order);
-    ``method``, ``blocks``: :func:`covariance`."""
-    cov = covariance(jac, res, method=method, blocks=blocks)
+    ``method``, ``blocks``, ``penalty_rows``: :func:`covariance`."""
+    cov = covariance(jac, res, method=method, blocks=blocks, penalty_rows=penalty_rows)
     se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(se, se)

@@ -33,7 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
-from jaxlips.lips.parameters import PARAMETER_INFO
+from jaxlips.lips.parameters import PARAMETER_INFO, base_name, flat_names
 
 from .covariance import DEFAULT_METHOD, METHODS, standard_errors
 from .errors import FitError
@@ -58,8 +58,19 @@ def _interp_curves(problem: FitProblem, y) -> np.ndarray:
     return np.stack([np.interp(np.asarray(problem.t), np.asarray(times), np.asarray(c)) for c in curves])
 
 
+def _brief(values: dict) -> str:
+    """Parameters for a progress line: the scalars, and an array parameter by its range."""
+    scalars = {n: v for n, v in values.items() if "[" not in n}
+    arrays: dict[str, list[float]] = {}
+    for n, v in values.items():
+        if "[" in n:
+            arrays.setdefault(base_name(n), []).append(v)
+    return ", ".join([f"{n}={v:.5g}" for n, v in scalars.items()]
+                     + [f"{n}: {len(v)} knots in [{min(v):.3g}, {max(v):.3g}]" for n, v in arrays.items()])
+
+
 def _print_progress(entry: dict) -> None:
-    pars = ", ".join(f"{n}={v:.5g}" for n, v in entry.items() if n not in ("iteration", "loss", "step_size"))
+    pars = _brief({n: v for n, v in entry.items() if n not in ("iteration", "loss", "step_size")})
     print(f"  iter {entry['iteration']:3d}  loss {entry['loss']:.6e}  step size {entry['step_size']:.3g}  {pars}",
           file=sys.stderr, flush=True)
 
@@ -76,7 +87,7 @@ def _lm_runs(problem, candidates, fn, solver, max_steps, n_search, progress, his
             if callable(progress):
                 progress(history[-1])
         if progress is True and len(candidates) > 1:
-            pars = ", ".join(f"{n}={v:.5g}" for n, v in values_of(y_start).items())
+            pars = _brief(values_of(y_start))
             print(f"  Levenberg-Marquardt from start {k + 1}/{len(candidates)} ({label} {start_loss:.6e}): {pars}",
                   file=sys.stderr, flush=True)
         sol = optx.least_squares(
@@ -161,6 +172,9 @@ def fit(
     start = {**start_values(problem), **(start or {})}  # missing start values: the scene's (or defaults)
     # optimistix builds its damping terms in the default float type
     y0 = unknowns(problem, start, jnp.float64 if jax.config.jax_enable_x64 else None)
+    for n in problem.names:  # an array parameter (the activation's knots) reported by element
+        if np.ndim(start.get(n, 0.0)):
+            start.update({f"{n}[{k}]": float(v) for k, v in enumerate(np.ravel(start.pop(n)))})
     report_to = progress if callable(progress) else (_print_progress if progress else None)
     counts = {"res": 0, "jac": 0}
     history_of = _History()  # the current LM run's reported iterations
@@ -201,7 +215,7 @@ def fit(
         if found:
             candidates = found
         if n_search and progress is True:
-            pars = ", ".join(f"{n}={v:.5g}" for n, v in values_of(candidates[0][0]).items())
+            pars = _brief(values_of(candidates[0][0]))
             print(f"  start search: best of {n_search} simulations  loss {candidates[0][1]:.6e}  {pars}",
                   file=sys.stderr, flush=True)
     if coarse is not problem and progress is True:
@@ -222,11 +236,12 @@ def fit(
     sol, y, res, jac, history = best["sol"], best["y"], best["res"], best["jac"], best["history"]
     iterations = sum(int(r["sol"].stats.get("num_steps", 0)) for r in coarse_runs + fine_runs)
     values = values_of(y)
-    stderr, corr = standard_errors(jac, res, problem.names, values, lambda n: PARAMETER_INFO[n].positive,
-                                   method=covariance_method, blocks=int(problem.target.shape[0]))
+    stderr, corr = standard_errors(jac, res, flat_names(y), values, lambda n: PARAMETER_INFO[base_name(n)].positive,
+                                   method=covariance_method, blocks=int(problem.target.shape[0]),
+                                   penalty_rows=problem.num_penalty_rows)
     converged = bool(sol.result == optx.RESULTS.successful)
     return FitResult(
-        names=problem.names,
+        names=flat_names(y),
         values=values,
         start=start,
         stderr=stderr,

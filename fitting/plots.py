@@ -35,10 +35,11 @@ def fit_figure(result: FitResult, *, nonsticky: np.ndarray | None = None, title:
     truth = {k: float(v) for k, v in (result.extra.get("truth") or {}).items() if k in result.names}
     searched = search_start_values(result)
     began = searched if searched is not None else {n: float(result.start[n]) for n in result.names}
-    fig = Figure(figsize=(11, 9.5), layout="constrained")
+    clip = result.extra.get("clip_curves")  # a whole-clip fit: a(t) and M(t) over the clip
+    rows = [["area", "width"], ["height", "residuals"]] + ([["activation", "moisture"]] if clip else [])
+    fig = Figure(figsize=(11, 12.5 if clip else 9.5), layout="constrained")
     FigureCanvasAgg(fig)
-    ax = fig.subplot_mosaic([["area", "width"], ["height", "residuals"], ["parameters", "parameters"]],
-                            height_ratios=[1, 1, 0.8])
+    ax = fig.subplot_mosaic(rows + [["parameters", "parameters"]], height_ratios=[1] * len(rows) + [0.8])
     t = result.t
     guess_label = "initial guess (before the start search)" if searched is not None else "start of the fit"
     for i, m in enumerate(FITTED_METRICS):
@@ -52,7 +53,7 @@ def fit_figure(result: FitResult, *, nonsticky: np.ndarray | None = None, title:
         a.grid(alpha=0.3)
         a.set_xlabel("t (s)")
     ax["area"].legend(fontsize=8, loc="best")
-    r = result.residuals.reshape(len(FITTED_METRICS), -1)
+    r = np.asarray(result.residuals)[: len(FITTED_METRICS) * len(t)].reshape(len(FITTED_METRICS), -1)
     for i, m in enumerate(FITTED_METRICS):
         ax["residuals"].plot(t, r[i], lw=1, label=m)
     ax["residuals"].axhline(0, color="k", lw=0.5)
@@ -60,9 +61,13 @@ def fit_figure(result: FitResult, *, nonsticky: np.ndarray | None = None, title:
     ax["residuals"].set_xlabel("t (s)")
     ax["residuals"].legend(fontsize=8)
 
-    # parameters, each relative to a reference value (the truth when known, else the fitted value)
+    if clip:
+        _clip_panels(ax["activation"], ax["moisture"], clip)
+
+    # parameters, each relative to a reference value (the truth when known, else the fitted value); an
+    # array parameter (the activation's knots) is drawn in its own panel
     p = ax["parameters"]
-    names = list(result.names)
+    names = [n for n in result.names if "[" not in n]
     ref = np.array([truth.get(n, result.values[n]) or 1.0 for n in names])
     x = np.arange(len(names))
     fitted = np.array([result.values[n] for n in names]) / ref
@@ -102,6 +107,27 @@ def fit_figure(result: FitResult, *, nonsticky: np.ndarray | None = None, title:
 
     fig.suptitle((title + "\n" if title else "") + ", ".join(_par(n) for n in names), fontsize=9)
     return fig
+
+
+def _clip_panels(act, moist, clip: dict) -> None:
+    """a(t) (fitted, with the non-sticky fit's) and M(t) with the openings' start instants."""
+    t = np.asarray(clip["t"])
+    act.plot(t, clip["activation"], color="C0", lw=1.6, label="fitted sticky model")
+    if clip.get("activation_nonsticky") is not None:
+        act.plot(t, clip["activation_nonsticky"], "--", color="C3", lw=1.2, label="best non-sticky")
+    act.set_ylabel("muscle activation a(t)")
+    act.set_xlabel("t (s)")
+    act.grid(alpha=0.3)
+    act.legend(fontsize=8)
+    moist.plot(t, clip["moisture"], color="C4", lw=1.6, label="moisture M(t) = M0 - phi t")
+    breaks = [b for b in clip.get("breaks", []) if b is not None]
+    if breaks:
+        moist.plot(breaks, np.interp(breaks, t, clip["moisture"]), "v", color="k", ms=7,
+                   label="an opening starts (simulated)")
+    moist.set_ylabel("saliva moisture")
+    moist.set_xlabel("t (s)")
+    moist.grid(alpha=0.3)
+    moist.legend(fontsize=8)
 
 
 def plot_fit(result: FitResult, path: str | os.PathLike, *, nonsticky: np.ndarray | None = None,

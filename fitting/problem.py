@@ -39,7 +39,8 @@ import numpy as np
 from jaxtyping import Array
 
 from jaxlips.lips.constants import VISIBLE_GAP
-from jaxlips.lips.parameters import PARAMETER_INFO, LipParameters
+from jaxlips.lips.activation import second_differences
+from jaxlips.lips.parameters import PARAMETER_INFO, LipParameters, base_name
 from jaxlips.lips.presets import scenario_scene
 from jaxlips.lips.scene import Scene
 from jaxlips.lips.simulate import simulate
@@ -112,10 +113,18 @@ class FitProblem(eqx.Module):
     visible_gap: float = eqx.field(static=True, default=VISIBLE_GAP)
     work_width: float | None = eqx.field(static=True, default=None)
     blur: float = eqx.field(static=True, default=0.0)
+    smoothness: float = eqx.field(static=True, default=0.0)
+
+    @property
+    def num_penalty_rows(self) -> int:
+        """Rows of the activation's smoothness penalty at the end of the residuals (0 if not fitted)."""
+        if "activation" not in self.names or self.smoothness <= 0:
+            return 0
+        return int(self.scene.muscles.curve.values.shape[0]) - 2
 
     @property
     def num_residuals(self) -> int:
-        return int(self.target.size)
+        return int(self.target.size) + self.num_penalty_rows
 
 
 def make_problem(
@@ -128,18 +137,25 @@ def make_problem(
     visible_gap: float = VISIBLE_GAP,
     measurement: bool = True,
     origin: float = 0.0,
+    smoothness: float = 0.0,
 ) -> FitProblem:
     """Set up a fit of ``names`` (fields of :class:`LipParameters`) so that ``scene`` matches ``target``.
 
     ``measurement``: pass the simulated curves through the analysis' measurement model. ``origin``:
     the clip time (s) where the simulation starts at rest (at most the target's first frame time; it may
-    be negative)."""
+    be negative). ``smoothness``: the weight ω of the activation's roughness rows
+    ω·(c_{k−1} − 2c_k + c_{k+1}) appended to the residuals when ``"activation"`` is fitted (a scene
+    with a spline activation; :func:`residuals`)."""
     names = tuple(names)
     unknown = [n for n in names if n not in PARAMETER_INFO]
     if unknown:
         raise FitError(f"unknown parameter(s) {unknown}: choose from {', '.join(PARAMETER_INFO)}")
     if len(set(names)) != len(names) or not names:
         raise FitError(f"parameters must be distinct and at least one: {names}")
+    if "activation" in names and scene.muscles.curve is None:
+        raise FitError("fitting the activation needs a scene with an activation curve (fitting.clip)")
+    if not (math.isfinite(smoothness) and smoothness >= 0):
+        raise FitError(f"smoothness must be a non-negative number, got {smoothness}")
     w = np.asarray(weights, dtype=np.float64)
     if w.shape != (3,) or np.any(w < 0) or not np.any(w > 0):
         raise FitError(f"weights must be 3 non-negative numbers (area, width, height), got {weights}")
@@ -159,19 +175,35 @@ def make_problem(
         tau=float(tau),
         visible_gap=float(visible_gap),
         work_width=float(target.work_width) if measurement else None,
+        smoothness=float(smoothness),
     )
 
 
+def _value_of(problem: FitProblem, values: dict, n: str) -> np.ndarray:
+    """The natural value of ``n`` from ``values``: a scalar, or an array parameter given whole (``n``)
+    or by element (``n[k]``), shaped as the scene holds it."""
+    shape = np.shape(PARAMETER_INFO[n].where(problem.scene))
+    if n in values:
+        v = np.asarray(values[n], np.float64)
+        if shape and v.shape != shape:
+            raise FitError(f"{n} must have shape {shape}, got {v.shape}")
+        return v
+    if shape:
+        keys = [f"{n}[{k}]" for k in range(int(np.prod(shape)))]
+        if all(k in values for k in keys):
+            return np.array([float(values[k]) for k in keys]).reshape(shape)
+    raise FitError(f"no start value for {n}")
+
+
 def unknowns(problem: FitProblem, values: dict[str, float], dtype=None) -> LipParameters:
-    """Natural parameter values → the unknowns (a LipParameters in the unconstrained space)."""
+    """Natural parameter values → the unknowns (a LipParameters in the unconstrained space). An array
+    parameter (the activation's knots) is given whole or as ``name[k]`` entries."""
     out = {}
     for n in problem.names:
-        if n not in values:
-            raise FitError(f"no start value for {n}")
-        v = float(values[n])
-        if not math.isfinite(v):
+        v = _value_of(problem, values, n)
+        if not np.all(np.isfinite(v)):
             raise FitError(f"the start value of {n} must be finite, got {v}")
-        if PARAMETER_INFO[n].positive and not v > 0:
+        if PARAMETER_INFO[n].positive and not np.all(v > 0):
             raise FitError(f"{n} must be positive to be fitted in log space, got {v}")
         out[n] = jnp.asarray(v, dtype or problem.scene.dtype)
     return LipParameters(**out).unconstrained()
@@ -187,8 +219,8 @@ def start_values(problem: FitProblem) -> dict[str, float]:
     positive parameter that is not positive in the scene."""
     out = problem.scene.parameters(problem.names).values()
     for n, v in out.items():
-        if PARAMETER_INFO[n].positive and not v > 0:
-            out[n] = DEFAULT_START[n]
+        if PARAMETER_INFO[base_name(n)].positive and not v > 0:
+            out[n] = DEFAULT_START[n] if n in DEFAULT_START else 1e-3
     return out
 
 
@@ -223,7 +255,8 @@ def blur_matrix(n: int, sigma: float, dtype=jnp.float32) -> Array:
 
 
 def residuals(y: LipParameters, problem: FitProblem) -> Array:
-    """The (3T,) weighted residual vector at the unknowns ``y`` (see the module docstring); with
+    """The (3T,) weighted residual vector at the unknowns ``y`` (see the module docstring), followed
+    by the activation's ``smoothness`` rows when it is fitted (:attr:`FitProblem.num_penalty_rows`); with
     ``problem.blur`` σ > 0 frames, the simulated and target curves are both smoothed over time first
     (:func:`blur_matrix`: the coarse stage of :func:`fitting.orchestrate.fit`)."""
     times, curves = simulated_curves(problem, y)
@@ -233,4 +266,8 @@ def residuals(y: LipParameters, problem: FitProblem) -> Array:
         diff = diff @ blur_matrix(diff.shape[1], problem.blur, diff.dtype).T
     dtype = jax.tree_util.tree_leaves(y)[0].dtype
     # in the unknowns' dtype: a float32 problem stays float32 when x64 is on (optimistix needs one structure)
-    return (diff * problem.scale[:, None]).reshape(-1).astype(dtype)
+    out = (diff * problem.scale[:, None]).reshape(-1).astype(dtype)
+    if problem.num_penalty_rows:
+        rough = problem.smoothness * second_differences(jnp.exp(y.activation))
+        out = jnp.concatenate([out, rough.astype(dtype)])
+    return out

@@ -40,7 +40,7 @@ __all__ = ["add_parser", "run_simulate", "run_scenario"]
 #: the presets' names and the break stretch at full glue (jaxlips.lips.presets.SCENARIOS and
 #: jaxlips.lips.constants.DEFAULT_LAMBDA_MAX, written out so that the parser is built without
 #: importing jax; a test checks they agree)
-SCENARIO_NAMES = ("nonsticky", "single", "double")
+SCENARIO_NAMES = ("nonsticky", "single", "double", "speech")
 HELP_LAMBDA_MAX = 1.8
 
 
@@ -97,7 +97,7 @@ def run_scenario(
         "scenario": sc.name,
         "description": sc.description,
         # the preset's default duration is not a parameter of the run: "duration" below is the time simulated
-        "parameters": {k: v for k, v in asdict(sc).items() if k not in ("name", "description", "duration")},
+        "parameters": {k: v for k, v in asdict(sc).items() if k not in ("name", "description", "duration", "activation")},
         "resolution": resolution if isinstance(resolution, str) else list(resolution),
         "elements": int(mesh.num_elements),
         "nodes": int(mesh.num_nodes),
@@ -112,7 +112,8 @@ def run_scenario(
         "hard": bool(scene.hard),
         "tau": float(scene.tau),
         "muscle_gain": float(scene.muscles.gain),
-        "rise": float(scene.muscles.rise),
+        "rise": None if sc.activation is not None else float(scene.muscles.rise),
+        "activation": None if sc.activation is None else {"t": list(sc.activation[0]), "a": list(sc.activation[1])},
         "wall_time_s": wall,
         "saliva_broken_frame": frame.tolist(),
         "saliva_broken_time": [None if np.isnan(x) else float(x) for x in tb],
@@ -162,6 +163,8 @@ trajectory and summary:
   nonsticky  no glue: the lips part along the whole width at once
   single     uniform glue 0.08: one opening zippering from the centre to the corners
   double     glue 0.08 with 0.18 on a 4 mm central patch: two openings, then the bridge breaks
+  speech     uniform glue 0.08, evaporation 20 /s, three syllables over 3 s: the lips open, close,
+             stick again and re-open (--activation act.csv: your own a(t))
 
 --out DIR writes DIR/SCENARIO.npz (positions, displacement, damage, time, gap per frame, the mesh's
 elements and lip contours) and DIR/SCENARIO.json (the scenario and its parameters, frames, when each
@@ -176,18 +179,20 @@ frames with the soft opening's contour. Units are SI (m, s).
 _SIMULATE_EPILOG = """\
 example:
   jaxlips simulate single --resolution coarse --duration 0.4 --out runs --video runs/single.mp4
+  jaxlips simulate speech --resolution coarse --activation act.csv --video runs/speech.mp4
+      (act.csv: rows t,a with t in s and the activation a >= 0, 1 = the full pull; linear in between)
 """
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = sub.add_parser(
         "simulate",
-        help="run a sticky-lip scenario (nonsticky, single, double)",
+        help="run a sticky-lip scenario (nonsticky, single, double, speech)",
         description=_SIMULATE_DESCRIPTION,
         epilog=_SIMULATE_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("scenario", choices=sorted(SCENARIO_NAMES), help="the preset: nonsticky, single or double")
+    p.add_argument("scenario", choices=sorted(SCENARIO_NAMES), help="the preset: nonsticky, single, double or speech")
     p.add_argument("--resolution", type=_resolution, default="paper", metavar="coarse|medium|paper|NX,NY,NZ",
                    help="mouth mesh: a named resolution or elements along x,y,z (default paper)")
     p.add_argument("--duration", type=float, default=None, metavar="S",
@@ -210,6 +215,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--rise", type=float, default=None, metavar="S",
                    help="muscle activation ramp in s (default the presets' 0.25; 'jaxlips fit' ramps over 1.0, "
                         "so --rise 1 renders a video with the ramp the fit assumes)")
+    p.add_argument("--activation", default=None, metavar="ACT.csv",
+                   help="muscle activation over time: rows t,a (s, >= 0; a header line allowed), linear in "
+                        "between, instead of the preset's (the duration defaults to the last row's time)")
     p.add_argument("--dtype", choices=("float32", "float64"), default="float32",
                    help="floating-point precision of the simulation (default float32)")
     p.add_argument(
@@ -240,6 +248,16 @@ def run_simulate(args: argparse.Namespace) -> int:
         raise JaxlipsError(f"--fps must be positive, got {args.fps}")
     if args.rise is not None and not args.rise > 0:
         raise JaxlipsError(f"--rise must be positive, got {args.rise}")
+    if args.activation is not None and args.rise is not None:
+        raise JaxlipsError("give --activation or --rise, not both (--rise shapes the one-ramp activation)")
+    activation = None
+    if args.activation is not None:
+        from jaxlips.lips.activation import read_activation_csv
+
+        try:
+            activation = read_activation_csv(args.activation)
+        except ValueError as exc:
+            raise JaxlipsError(str(exc)) from exc
     if args.out is not None:  # every output location is checked before the simulation runs
         check_writable(args.out, folder=True)
     for path in (args.video, args.plot, args.overlay):
@@ -264,6 +282,7 @@ def run_simulate(args: argparse.Namespace) -> int:
             evaporation_rate=args.evaporation_rate,
             lambda_max=args.lambda_max,
             initial_moisture=args.initial_moisture,
+            activation=activation,
             **({} if args.rise is None else {"rise": args.rise}),
         )
     except ValueError as exc:

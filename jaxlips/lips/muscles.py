@@ -11,8 +11,10 @@ a smooth radial edge: ``w = smoothstep((r − ρ_i)/(edge · r))`` clipped to [0
 distance from the axis, edge 0.2 by default), and 0 beyond either end cap. Weights are computed
 once on the reference configuration.
 
-Activation ``a(t)``: a smooth ramp, smoothstep 3x² − 2x³ of x = (t − onset)/rise clipped to [0, 1]
-(C¹, 0 before the onset, 1 after onset + rise).
+Activation ``a(t)`` (:mod:`jaxlips.lips.activation`): by default a smooth ramp, smoothstep 3x² − 2x³ of
+x = (t − onset)/rise clipped to [0, 1] (C¹, 0 before the onset, 1 after onset + rise: the presets);
+with a ``curve`` (a table or a spline of a(t) ≥ 0 over the clip) ``a(t) = curve(t − onset)``, so the
+muscles pull and release as speech does.
 
 The default set (:func:`default_muscles`) is two symmetric pairs: levator labii superioris
 (lifts the upper lip) and depressor labii inferioris (lowers the lower lip), placed at x = ±8 mm (radius 14 mm: they overlap over |x| < 6 mm), so the pull peaks at the centre of the mouth.
@@ -20,12 +22,15 @@ The default set (:func:`default_muscles`) is two symmetric pairs: levator labii 
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike
+
+from jaxlips.lips.activation import ActivationCurve, ramp
 
 __all__ = [
     "Muscle",
@@ -63,8 +68,10 @@ class MuscleSet(eqx.Module):
         directions: (K, 3) unit axes, insertion → origin.
         relative_gain: (K,) per-muscle factors.
         gain: overall gain (m/s²), an array leaf (fit it).
-        onset, rise: activation ramp start and duration (s), array leaves.
+        onset: the activation's time shift (s): the ramp's start, or the curve's shift.
+        rise: the ramp's duration (s; unused with a curve).
         names: muscle names (static).
+        curve: an :class:`~jaxlips.lips.activation.ActivationCurve`, or None for the ramp.
     """
 
     weights: Array
@@ -74,9 +81,17 @@ class MuscleSet(eqx.Module):
     onset: Array
     rise: Array
     names: tuple[str, ...] = eqx.field(static=True)
+    curve: ActivationCurve | None = None
 
     def activation(self, t: ArrayLike) -> Array:
-        return activation(t, self.onset, self.rise)
+        """a(t) at clip time t (s): the ramp, or ``curve(t − onset)``."""
+        if self.curve is None:
+            return ramp(t, self.onset, self.rise)
+        return self.curve(jnp.asarray(t) - self.onset)
+
+    def with_curve(self, curve: ActivationCurve | None) -> "MuscleSet":
+        """The same muscles driven by ``curve`` (None: the ramp)."""
+        return dataclasses.replace(self, curve=curve)
 
     def force_pattern(self, mass: Array) -> Array:
         """(3, N) force at full activation: Σ_k gain g_k w_k m d_k."""
@@ -89,10 +104,8 @@ class MuscleSet(eqx.Module):
         return jnp.stack(out)
 
 
-def activation(t: ArrayLike, onset: ArrayLike, rise: ArrayLike) -> Array:
-    """Smoothstep ramp from 0 at ``onset`` to 1 at ``onset + rise``."""
-    x = jnp.clip((jnp.asarray(t) - onset) / rise, 0.0, 1.0)
-    return x * x * (3.0 - 2.0 * x)
+#: the ramp a(t) of the presets (:func:`jaxlips.lips.activation.ramp`)
+activation = ramp
 
 
 def muscle_weights(nodes: np.ndarray, muscle: Muscle, edge: float = 0.2) -> np.ndarray:
@@ -137,6 +150,7 @@ def default_muscles(
     rise: float = DEFAULT_RISE,
     muscles: list[Muscle] | None = None,
     dtype=jnp.float32,
+    curve: ActivationCurve | None = None,
 ) -> MuscleSet:
     """A :class:`MuscleSet` from ``muscles`` (default :func:`default_muscle_geometry`) on ``mesh``.
 
@@ -166,4 +180,5 @@ def default_muscles(
         onset=f(onset),
         rise=f(rise),
         names=tuple(m.name for m in muscles),
+        curve=curve,
     )

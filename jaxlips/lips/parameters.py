@@ -19,7 +19,8 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import ArrayLike
 
-__all__ = ["LipParameters", "ParameterInfo", "parameter", "apply_parameters", "scene_parameters", "PARAMETER_INFO"]
+__all__ = ["LipParameters", "ParameterInfo", "parameter", "apply_parameters", "scene_parameters", "flat_names",
+           "base_name", "PARAMETER_INFO"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -60,14 +61,26 @@ class LipParameters(eqx.Module):
         lambda s: s.moisture.initial, unit="moisture", positive=True, help="saliva moisture M0 at t = 0")
     tau: ArrayLike | None = parameter(
         lambda s: s.tau, unit="", positive=True, help="damage temperature τ of the smooth breaking (stretch units)")
+    activation: ArrayLike | None = parameter(
+        lambda s: s.muscles.curve.values, unit="", positive=True,
+        help="the muscle activation curve's knot values (K,) (a scene with an activation curve; "
+             "jaxlips.lips.activation)")
 
     def names(self) -> tuple[str, ...]:
         """The fields that are set, in declaration order."""
         return tuple(f.name for f in dataclasses.fields(self) if getattr(self, f.name) is not None)
 
     def values(self) -> dict[str, float]:
-        """The set fields as Python floats (scalars only)."""
-        return {n: float(getattr(self, n)) for n in self.names()}
+        """The set fields as Python floats; an array field (the activation's knots) as one entry per
+        element, ``name[k]`` (:func:`flat_names`)."""
+        out = {}
+        for n in self.names():
+            v = jnp.asarray(getattr(self, n))
+            if v.ndim == 0:
+                out[n] = float(v)
+            else:
+                out.update({f"{n}[{k}]": float(x) for k, x in enumerate(v.reshape(-1))})
+        return out
 
     def unconstrained(self) -> "LipParameters":
         """The same parameters in an unconstrained space: log of the positive ones, the others as
@@ -93,16 +106,45 @@ def apply_parameters(scene, params: LipParameters):
     out = scene
     for name in params.names():
         where = PARAMETER_INFO[name].where
-        old = where(out)
+        old = _where_or_none(out, name)
+        if old is None:
+            raise ValueError(f"the scene has no {name} to set (an activation needs a scene with an activation curve)")
         new = jnp.broadcast_to(jnp.asarray(getattr(params, name), old.dtype), jnp.shape(old))
         out = eqx.tree_at(where, out, new)
     return out
 
 
+def _where_or_none(scene, name):
+    try:
+        return PARAMETER_INFO[name].where(scene)
+    except AttributeError:  # e.g. the activation's knots of a scene driven by the one ramp
+        return None
+
+
 def scene_parameters(scene, names: Iterable[str] | None = None) -> LipParameters:
-    """The scene's current values of ``names`` (default: all) as a :class:`LipParameters`."""
-    names = tuple(PARAMETER_INFO) if names is None else tuple(names)
+    """The scene's current values of ``names`` (default: all the scene has) as a :class:`LipParameters`."""
+    if names is None:
+        return LipParameters(**{n: _where_or_none(scene, n) for n in PARAMETER_INFO})
+    names = tuple(names)
     unknown = [n for n in names if n not in PARAMETER_INFO]
     if unknown:
         raise ValueError(f"unknown parameter(s) {', '.join(unknown)}: use {', '.join(PARAMETER_INFO)}")
+    missing = [n for n in names if _where_or_none(scene, n) is None]
+    if missing:
+        raise ValueError(f"the scene has no {', '.join(missing)} (an activation needs a scene with an activation curve)")
     return LipParameters(**{n: PARAMETER_INFO[n].where(scene) for n in names})
+
+
+def flat_names(params: LipParameters) -> tuple[str, ...]:
+    """The set fields' names, one per element, in the order of their flattening (``ravel_pytree``):
+    a scalar by its name, an array field as ``name[0]``, ``name[1]``, ..."""
+    out = []
+    for n in params.names():
+        v = jnp.asarray(getattr(params, n))
+        out += [n] if v.ndim == 0 else [f"{n}[{k}]" for k in range(v.size)]
+    return tuple(out)
+
+
+def base_name(flat: str) -> str:
+    """``"activation[3]"`` -> ``"activation"``; a scalar's name as it is."""
+    return flat.split("[", 1)[0]

@@ -5,24 +5,37 @@ Presets (:data:`SCENARIOS`):
 * ``nonsticky`` — no glue: the saliva layer starts broken, the lips part along the whole width at once;
 * ``single`` — uniform glue g = 0.08: the opening starts at the centre and zippers to the corners;
 * ``double`` — glue 0.08 with 0.18 on the central elements (a 4 mm patch): two openings either side
-  of a stuck central bridge, which then breaks and they merge (the paper: about frame 45 at 60 fps).
+  of a stuck central bridge, which then breaks and they merge (the paper: about frame 45 at 60 fps);
+* ``speech`` — uniform glue 0.08, evaporation 20 /s, and a muscle activation over 3 s with three
+  syllables (:data:`SPEECH_ACTIVATION`): the mouth opens, closes, the saliva re-forms
+  (:mod:`jaxlips.lips.contact`) and the next opening zips from the centre again, drier each time.
 
-Each is a one-ramp muscle activation with the hard breaking switch (forward animations); the command
-``jaxlips simulate`` runs them (:mod:`jaxlips.cli.simulate`).
+The paper's three are a one-ramp muscle activation; all use the hard breaking switch (forward
+animations). Any of them takes an activation a(t) instead (``activation=(times, values)``, linear in
+between); the command ``jaxlips simulate`` runs them (:mod:`jaxlips.cli.simulate`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
+import jax.numpy as jnp
 import numpy as np
 
+from jaxlips.lips.activation import ActivationCurve
 from jaxlips.lips.constants import DEFAULT_LAMBDA_MAX, GLUE_STRENGTH, PATCH_GLUE_STRENGTH, PATCH_WIDTH
 from jaxlips.lips.mesh import mouth_mesh
 from jaxlips.lips.saliva import glue_pattern
 from jaxlips.lips.scene import Scene, make_scene
 
-__all__ = ["Scenario", "SCENARIOS", "scenario_scene", "broken_time"]
+__all__ = ["Scenario", "SCENARIOS", "SPEECH_ACTIVATION", "scenario_scene", "broken_time"]
+
+#: The ``speech`` preset's a(t) rows (s, activation): three syllables, each a 0.2 s rise to a
+#: different peak, a 0.15 s hold and a 0.2 s release, 0.4–0.5 s closed between them.
+SPEECH_ACTIVATION = (
+    (0.0, 0.1, 0.3, 0.45, 0.65, 1.1, 1.3, 1.45, 1.65, 2.1, 2.3, 2.45, 2.65, 3.0),
+    (0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.8, 0.8, 0.0, 0.0, 1.2, 1.2, 0.0, 0.0),
+)
 
 
 @dataclass(frozen=True)
@@ -41,6 +54,7 @@ class Scenario:
     critical_moisture: float = 100.0
     evaporation_rate: float = 0.0
     duration: float = 1.0
+    activation: tuple[tuple[float, ...], tuple[float, ...]] | None = None  # (times, values); None: one ramp
 
 
 SCENARIOS: dict[str, Scenario] = {
@@ -48,6 +62,10 @@ SCENARIOS: dict[str, Scenario] = {
     "single": Scenario("single", "uniform glue 0.08: one opening zippering from the centre to the corners", "uniform"),
     "double": Scenario(
         "double", "glue 0.08 with 0.18 on the central elements: two openings, then the bridge breaks", "central"
+    ),
+    "speech": Scenario(
+        "speech", "uniform glue 0.08, evaporation 20 /s, three syllables: the lips open, close and stick again",
+        "uniform", evaporation_rate=20.0, duration=3.0, activation=SPEECH_ACTIVATION,
     ),
 }
 
@@ -60,6 +78,7 @@ def scenario_scene(
     evaporation_rate: float | None = None,
     lambda_max: float | None = None,
     initial_moisture: float | None = None,
+    activation=None,
     hard: bool = True,
     **scene_kw,
 ) -> tuple[Scene, Scenario]:
@@ -70,6 +89,8 @@ def scenario_scene(
     Presets are forward animations, so by default they use the hard (zero-temperature) breaking
     switch, which gives the paper's sharp behaviour; ``hard=False`` gives the smooth damage at the
     default temperature (for fitting and gradients).
+
+    ``activation``: (times, values) rows of a(t) (s, ≥ 0; linear in between) instead of the preset's.
 
     Returns (scene, scenario) where ``scenario`` has the overrides applied.
     """
@@ -84,6 +105,10 @@ def scenario_scene(
     for k, v in (("evaporation_rate", evaporation_rate), ("lambda_max", lambda_max), ("initial_moisture", initial_moisture)):
         if v is not None:
             upd[k] = float(v)
+    if activation is not None:
+        times, values = (tuple(float(v) for v in np.ravel(a)) for a in activation)
+        upd["activation"] = (times, values)
+        upd["duration"] = times[-1] if times[-1] > 0 else sc.duration
     sc = replace(sc, **upd)
     if isinstance(mesh, str) or not hasattr(mesh, "saliva_elements"):
         mesh = mouth_mesh(mesh)
@@ -93,6 +118,9 @@ def scenario_scene(
                                patch_width=sc.patch_width)
     else:
         pattern = glue_pattern(mesh, "uniform")
+    curve = None
+    if sc.activation is not None:
+        curve = ActivationCurve.table(*sc.activation, dtype=scene_kw.get("dtype", jnp.float32))
     scene = make_scene(
         mesh,
         glue_strength=sc.glue_strength,
@@ -103,6 +131,7 @@ def scenario_scene(
         evaporation_rate=sc.evaporation_rate,
         broken=broken,
         hard=hard,
+        activation=curve,
         **scene_kw,
     )
     return scene, sc

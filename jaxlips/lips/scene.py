@@ -62,7 +62,9 @@ from jaxtyping import Array, ArrayLike
 from jaxlips.errors import UnstableTimeStepError
 from jaxlips.fem.hexahedra import hex_geometry
 from jaxlips.fem.model import BoundaryConditions, TLEDModel, make_model
+from jaxlips.lips.activation import ActivationCurve
 from jaxlips.lips.constants import DAMPING, DEFAULT_LAMBDA_MAX, DEFAULT_TAU, GLUE_STRENGTH, HG_KAPPA
+from jaxlips.lips.contact import HEAL_TIME, LipContact, make_contact
 from jaxlips.lips.mesh import SALIVA, LipMesh, mouth_mesh
 from jaxlips.lips.moisture import Moisture
 from jaxlips.lips.muscles import DEFAULT_MUSCLE_GAIN, DEFAULT_ONSET, DEFAULT_RISE, MuscleSet, default_muscles
@@ -95,7 +97,8 @@ class Scene(eqx.Module):
         fps, steps_per_frame: video rate and steps per frame (dt = model.dt).
         hard: zero-temperature (hard switch) damage and exact moisture clamp.
         inertia: the slit row's added relative inertia (:mod:`jaxlips.lips.slit_inertia`), None for the
-            reference formulation. formulation: ``"scaled"`` or ``"reference"`` (:data:`FORMULATIONS`).
+            reference formulation. contact: lip–lip contact and the re-forming of broken saliva
+            (:mod:`jaxlips.lips.contact`). formulation: ``"scaled"`` or ``"reference"`` (:data:`FORMULATIONS`).
     """
 
     model: TLEDModel
@@ -115,6 +118,7 @@ class Scene(eqx.Module):
     lower_contour: Array
     corners: Array
     inertia: SlitInertia | None
+    contact: LipContact
     mesh: LipMesh = eqx.field(static=True)
     mouth_width: float = eqx.field(static=True)
     fps: float = eqx.field(static=True)
@@ -168,6 +172,8 @@ def make_scene(
     muscle_gain: float = DEFAULT_MUSCLE_GAIN,
     onset: float = DEFAULT_ONSET,
     rise: float = DEFAULT_RISE,
+    activation: ActivationCurve | None = None,
+    heal_time: float = HEAL_TIME,
     tau: float = DEFAULT_TAU,
     hard: bool = False,
     broken: bool = False,
@@ -189,8 +195,13 @@ def make_scene(
         initial_moisture, critical_moisture, evaporation_rate, moisture_width: :class:`Moisture`.
         muscles: a MuscleSet (default :func:`~jaxlips.lips.muscles.default_muscles` with
             ``muscle_gain``, ``onset``, ``rise``).
+        activation: an :class:`~jaxlips.lips.activation.ActivationCurve` a(t) for the muscles instead
+            of the one ramp (speech: pull and release); ``onset`` shifts it.
+        heal_time: T_heal (s) of the re-forming of broken saliva where the lips touch again
+            (:mod:`jaxlips.lips.contact`); ``inf``: breaking only, as the paper.
         hard: hard-switch damage and exact moisture clamp (forward runs).
-        broken: start with the whole layer broken (no stickiness at all: the ``nonsticky`` preset).
+        broken: start with the whole layer broken (no stickiness at all: the ``nonsticky`` preset; its
+            film never re-forms, whatever ``heal_time``).
         fps, dt_max: video rate and the largest allowed time step (see :func:`frame_time_step`);
             default :data:`DEFAULT_DT` (``"scaled"``) or :data:`REFERENCE_DT` (``"reference"``).
         formulation: ``"scaled"`` (default: selective mass scaling of the slit row, the step set by
@@ -251,7 +262,9 @@ def make_scene(
         inertia = make_slit_inertia(pairs, pair_of, stiff, sal_index, dt, dtype=dtype)
     f = lambda a: jnp.asarray(a, dtype)  # noqa: E731
     if muscles is None:
-        muscles = default_muscles(mesh, gain=muscle_gain, onset=onset, rise=rise, dtype=dtype)
+        muscles = default_muscles(mesh, gain=muscle_gain, onset=onset, rise=rise, dtype=dtype, curve=activation)
+    elif activation is not None:
+        muscles = muscles.with_curve(activation)
     n_s = len(mesh.saliva_elements)
     return Scene(
         model=model,
@@ -271,6 +284,7 @@ def make_scene(
         lower_contour=jnp.asarray(mesh.lower_contour, jnp.int32),
         corners=f(mesh.corners),
         inertia=inertia,
+        contact=make_contact(mesh, np.inf if broken else heal_time, dtype=dtype),
         mesh=mesh,
         mouth_width=mesh.mouth_width,
         fps=float(fps),

@@ -4,7 +4,9 @@ Order within one step n (t = nΔt): internal force with the saliva scaled by (1 
 central-difference update (:func:`jaxlips.fem.integrator.central_difference`: lumped, then the slit
 pairs' 2×2 correction with β scaled by (1 − d_{n−1}) too); then the damage is updated from the stretch
 at u_n: d_n = max(d_{n−1}, σ((λ(u_n) − λ_c(t_n))/τ)). (The damage acts on the force one step later.)
-The glue field is ``scene.glue_strength · scene.glue_pattern``.
+Where the saliva is broken, lip–lip contact adds its force, and where the lips touch again the
+damage first relaxes (re-forming), then the breaking applies: d_n = max(heal(d_{n−1}), D(λ(u_n)))
+(:mod:`jaxlips.lips.contact`). The glue field is ``scene.glue_strength · scene.glue_pattern``.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from jaxtyping import Array
 from jaxlips.errors import SimulationError
 from jaxlips.fem.integrator import central_difference, rollout
 from jaxlips.fem.kernels import ElementKernel, kernel_force, lumped_mass
+from jaxlips.lips.contact import contact_force, contact_stiffness, heal
 from jaxlips.lips.saliva import break_threshold, damage_update, layer_stretch
 from jaxlips.lips.scene import Scene
 from jaxlips.lips.slit_inertia import correct_update
@@ -96,6 +99,8 @@ def _run(scene: Scene, n_frames: int, spf: int, hard: bool, progress: bool = Fal
     ones = jnp.ones(n_tissue, dtype)
     inertia = scene.inertia
     origin = scene.time_origin
+    contact = scene.contact
+    k_contact = contact_stiffness(mass, contact, dt)
 
     def threshold(t):
         return break_threshold(glue, scene.moisture.stickiness_at(t, hard=hard), scene.lambda_max)
@@ -103,11 +108,14 @@ def _run(scene: Scene, n_frames: int, spf: int, hard: bool, progress: bool = Fal
     def force(u, aux: _Aux, n):
         t = origin + n.astype(dtype) * dt
         f_int, f_def = kernel_force(kernel, u, jnp.concatenate([ones, 1.0 - aux.damage]))
+        f_contact = contact_force(contact, u, aux.damage, k_contact)
         lam = layer_stretch(f_def[:, :, n_tissue:], normal)
-        lam_c = threshold(t)
-        damage = damage_update(aux.damage, lam, lam_c, scene.tau, hard=hard)
+        stick = scene.moisture.stickiness_at(t, hard=hard)
+        lam_c = break_threshold(glue, stick, scene.lambda_max)
+        healed = heal(contact, aux.damage, lam, stick, dt, hard=hard)
+        damage = damage_update(healed, lam, lam_c, scene.tau, hard=hard)
         excess = jnp.maximum(aux.excess, lam - lam_c)
-        return scene.muscles.activation(t) * pattern - f_int, _Aux(damage, excess)
+        return scene.muscles.activation(t) * pattern - f_int + f_contact, _Aux(damage, excess)
 
     def correct(u_next, state, a):
         return correct_update(inertia, inertia.beta(state.aux.damage), u_next, state.u, state.u_prev, a, dt)

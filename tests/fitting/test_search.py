@@ -29,7 +29,8 @@ def test_batched_search_agrees_with_serial_on_cpu(problem):
     assert serial[2] == batched[2] == 4
     a, b = fitting.values_of(serial[0]), fitting.values_of(batched[0])
     assert a == b and a != fitting.values_of(y0)  # the same grid point, and one that moved
-    np.testing.assert_allclose(serial[1], batched[1], rtol=1e-4)
+    # float32: the batched run sums the contact forces' scatter in another order (measured 1.1e-4 relative)
+    np.testing.assert_allclose(serial[1], batched[1], rtol=5e-4)
 
 
 def test_candidates_are_the_best_distinct_points(problem):

@@ -1,0 +1,220 @@
+"""The whole clip: every opening and closure of a video fitted at once, with one glue strength and one
+evaporation rate, and a muscle activation a(t) over the clip as the nuisance.
+
+A break at one instant measures only the product g·s(M(t)) there; breaks at several times of one clip,
+each at its own moisture M(t) = M₀ − φt, separate g from φ. The model follows a mouth past its first
+opening: the activation is a cubic B-spline (:class:`~jaxlips.lips.activation.ActivationCurve`,
+:data:`KNOTS_PER_SECOND` knots per second, coefficients fitted as logarithms so a(t) ≥ 0), the lips
+close under the tissue's elasticity when it falls, touch (contact) and their saliva re-forms
+(:mod:`jaxlips.lips.contact`).
+
+The steps (:func:`fit_whole_clip`):
+
+1. **Knots and their start** (:func:`activation_knots`, :func:`start_activation`): knots every
+   1/:data:`KNOTS_PER_SECOND` s from before the simulation's start (at rest, :data:`REST_LEAD` s
+   before the clip's first frame) to past its end; the start coefficients follow the video's own
+   height curve, a(t) ≈ height(t + :data:`LAG`)/H₁ with H₁ the non-sticky model's height at full
+   activation (one simulation, :func:`full_activation_height`).
+2. **Non-sticky activation fit**: a(t) alone on the non-sticky model (no glue: its height follows the
+   pull at once, a problem that is cheap to reason about and has no breaking to get wrong). Its result
+   is also the comparison of the paper: the non-sticky model with the same activation freedom.
+3. **The sticky fit**: glue strength, evaporation rate and a(t) together, from the start search's
+   grid of the two saliva parameters (:func:`fitting.orchestrate.fit`), a(t) from step 2.
+
+The muscle gain is *not* fitted with a(t): the muscles' force is gain · a(t) · pattern, so the gain
+and the activation's overall scale are one direction the curves cannot separate (the Jacobian would be
+exactly singular); the gain stays at the scene's value and a(t) carries the scale.
+
+Smoothness: the residuals get rows ω·(c_{k−1} − 2c_k + c_{k+1}) (:data:`SMOOTHNESS` = ω), a penalty
+Levenberg–Marquardt sees; they enter the error bars as a prior (:func:`fitting.covariance.covariance`,
+``penalty_rows``).
+
+Per opening (:func:`openings_report`): when it started (the simulated and the measured curve), its
+largest simulated and measured widths, and the moisture at its start M(t) = M₀ − φt.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import time
+
+import jax.numpy as jnp
+import numpy as np
+
+from jaxlips.lips.activation import ActivationCurve
+
+from .errors import FitError
+from .problem import FitProblem, fit_scene, make_problem, simulated_curves, unknowns
+from .target import Target
+from .window import MIN_WIDTH, is_open
+
+__all__ = [
+    "KNOTS_PER_SECOND", "SMOOTHNESS", "LAG", "REST_LEAD", "WHOLE_CLIP_NAMES", "activation_knots",
+    "start_activation", "full_activation_height", "spline_scene", "whole_clip_problem", "fit_whole_clip",
+    "openings_report",
+]
+
+#: knots of the activation spline per second of clip (speech: 3–6 syllables per second)
+KNOTS_PER_SECOND = 5.0
+#: ω of the activation's roughness rows
+SMOOTHNESS = 0.05
+#: seconds the mouth's height lags the muscles' pull (the tissue's response, damping 80 /s)
+LAG = 0.03
+#: seconds simulated at rest before the clip's first frame (the first frame may already be moving)
+REST_LEAD = 0.2
+#: the smallest start coefficient (log-fitted: never 0)
+FLOOR = 0.02
+#: what the sticky fit of a whole clip fits
+WHOLE_CLIP_NAMES = ("glue_strength", "evaporation_rate", "activation")
+
+
+def activation_knots(target: Target, knots_per_second: float = KNOTS_PER_SECOND) -> tuple[float, float, int]:
+    """(first knot time, spacing, number of knots) of the spline covering the simulation of ``target``:
+    from one spacing before its rest start (:data:`REST_LEAD` s before the first frame) to two past
+    its last frame."""
+    if not (math.isfinite(knots_per_second) and knots_per_second > 0):
+        raise FitError(f"knots per second must be a positive number, got {knots_per_second}")
+    h = 1.0 / float(knots_per_second)
+    first = target.start - REST_LEAD - h
+    k = int(math.ceil((target.end + 2 * h - first) / h)) + 1
+    return float(first), h, max(k, 4)
+
+
+def full_activation_height(mesh, *, fps: float, dtype=jnp.float32, dt_max: float | None = None,
+                           work_width: float | None = None) -> float:
+    """H₁: the non-sticky model's soft height (/W) after 0.6 s at full activation (one ramp)."""
+    scene = fit_scene("nonsticky", mesh, fps=fps, dtype=dtype, dt_max=dt_max, rise=0.2)
+    n = int(round(0.6 * fps))
+    probe = Target(t=np.arange(1, n + 1) / fps, values=np.full((3, n), 1e-3), count=np.ones(n, int),
+                   source="probe", work_width=work_width or 200.0)
+    p = make_problem(scene, probe, ("muscle_gain",), measurement=work_width is not None)
+    _, c = simulated_curves(p, unknowns(p, {"muscle_gain": float(scene.muscles.gain)}))
+    return float(np.asarray(c[2])[-1])
+
+
+def start_activation(target: Target, times: np.ndarray, full_height: float) -> np.ndarray:
+    """Start coefficients (K,): the video's height at t + :data:`LAG` over H₁, at least :data:`FLOOR`
+    (0 before the first frame and after the last: the mouth at rest)."""
+    if not full_height > 0:
+        raise FitError("the non-sticky model does not open at full activation: cannot start the activation")
+    h = np.interp(np.asarray(times) + LAG, target.t, target.values[2], left=0.0, right=0.0)
+    return np.maximum(h / full_height, FLOOR)
+
+
+def spline_scene(scene, start: float, spacing: float, coefficients):
+    """``scene`` with its muscles driven by the spline (onset 0: knot times are clip times)."""
+    curve = ActivationCurve.spline(start, spacing, coefficients, dtype=scene.dtype)
+    muscles = dataclasses.replace(scene.muscles.with_curve(curve), onset=jnp.zeros_like(scene.muscles.onset))
+    return dataclasses.replace(scene, muscles=muscles)
+
+
+def whole_clip_problem(scenario: str, mesh, target: Target, *, fps: float, names=WHOLE_CLIP_NAMES,
+                       coefficients=None, knots_per_second: float = KNOTS_PER_SECOND,
+                       smoothness: float = SMOOTHNESS, dtype=jnp.float32, dt_max: float | None = None,
+                       weights=(1.0, 1.0, 1.0)) -> FitProblem:
+    """The fit problem of the whole ``target`` for ``scenario`` with a spline activation (start
+    coefficients ``coefficients``, default all 1), simulated from rest :data:`REST_LEAD` s before its
+    first frame."""
+    first, h, k = activation_knots(target, knots_per_second)
+    c = np.ones(k) if coefficients is None else np.asarray(coefficients, np.float64)
+    if c.shape != (k,):
+        raise FitError(f"the activation needs {k} coefficients, got {c.shape}")
+    base = fit_scene(scenario, mesh, fps=fps, dtype=dtype, dt_max=dt_max)
+    scene = spline_scene(base, first, h, c)
+    origin = float(np.floor(1e3 * (target.start - REST_LEAD)) / 1e3)
+    return make_problem(scene, target, names, origin=origin, smoothness=smoothness, weights=weights)
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    out, start = [], None
+    for i, v in enumerate(list(mask) + [False]):
+        if v and start is None:
+            start = i
+        elif not v and start is not None:
+            out.append((start, i))
+            start = None
+    return out
+
+
+def openings_report(result, target: Target, *, initial_moisture: float = 100.0) -> list[dict]:
+    """Per measured opening of the clip: its start (s, measured and simulated), its largest measured
+    and simulated widths (/W), and the fitted moisture at the simulated start M₀ − φt."""
+    width_v, width_s = target.values[1], np.asarray(result.fitted[1])
+    measured = _runs(is_open(target.count, width_v))
+    simulated = _runs(width_s > MIN_WIDTH)
+    phi = float(result.values.get("evaporation_rate", float("nan")))
+    out = []
+    for a, b in measured:
+        near = [s for s in simulated if s[0] < b + 3 and s[1] > a - 3]
+        t_sim = float(target.t[near[0][0]]) if near else None
+        out.append({
+            "start_measured": float(target.t[a]),
+            "start_simulated": t_sim,
+            "width_measured": float(width_v[a:b].max()),
+            "width_simulated": float(width_s[a:b].max()),
+            "moisture_at_start": None if t_sim is None else max(initial_moisture - phi * t_sim, 0.0),
+        })
+    return out
+
+
+def fit_whole_clip(target: Target, mesh, *, fps: float, scenario: str = "single", start: dict | None = None,
+                   knots_per_second: float = KNOTS_PER_SECOND, smoothness: float = SMOOTHNESS,
+                   dtype=jnp.float32, dt_max: float | None = None, max_steps: int = 30, tolerance: float = 1e-3,
+                   search: bool = True, starts: int = 1, blur: float = 0.0, covariance_method: str | None = None,
+                   prefit_steps: int = 8, progress: bool = True):
+    """Fit the whole ``target`` (module doc). Returns (sticky result, non-sticky result); the sticky
+    result's ``extra`` holds the knots, the openings' report and the non-sticky comparison."""
+    from .covariance import DEFAULT_METHOD
+    from .orchestrate import fit
+
+    method = covariance_method or DEFAULT_METHOD
+    say = (lambda s: print(s, file=sys.stderr, flush=True)) if progress else (lambda s: None)
+    t0 = time.perf_counter()
+    first, h, k = activation_knots(target, knots_per_second)
+    times = first + h * np.arange(k)
+    h1 = full_activation_height(mesh, fps=fps, dtype=dtype, dt_max=dt_max, work_width=target.work_width)
+    c0 = start_activation(target, times, h1)
+    say(f"whole clip: {target.start:g}-{target.end:g} s, activation a spline of {k} knots every {h:g} s "
+        f"(start from the video's height over H1 = {h1:.3g} W)")
+    tol = dict(rtol=tolerance, atol=tolerance)
+    ns_problem = whole_clip_problem("nonsticky", mesh, target, fps=fps, names=("activation",), coefficients=c0,
+                                    knots_per_second=knots_per_second, smoothness=smoothness, dtype=dtype,
+                                    dt_max=dt_max)
+    say("step 1: the activation on the non-sticky model")
+    ns = fit(ns_problem, {"activation": c0}, max_steps=prefit_steps, search=False, progress=progress,
+             covariance_method=method, **tol)
+    c_ns = np.array([ns.values[f"activation[{i}]"] for i in range(k)])
+    problem = whole_clip_problem(scenario, mesh, target, fps=fps, coefficients=c_ns,
+                                 knots_per_second=knots_per_second, smoothness=smoothness, dtype=dtype, dt_max=dt_max)
+    say("step 2: glue strength, evaporation rate and the activation on the sticky model")
+    values = {"glue_strength": 0.08, "evaporation_rate": 100.0, "activation": c_ns, **(start or {})}
+    result = fit(problem, values, max_steps=max_steps, search=search, starts=starts, blur=blur, progress=progress,
+                 covariance_method=method, **tol)
+    l2s, l2n = result.l2(), ns.l2()
+    openings = openings_report(result, target, initial_moisture=float(problem.scene.moisture.initial))
+    grid = np.linspace(float(problem.scene.time_origin), target.end, 400)
+
+    def curve(r):
+        c = np.array([r.values[f"activation[{i}]"] for i in range(k)])
+        return np.asarray(ActivationCurve.spline(first, h, c, dtype=jnp.float64 if dtype == jnp.float64 else jnp.float32)(grid))
+
+    m0 = float(problem.scene.moisture.initial)
+    result.extra["clip_curves"] = {
+        "t": grid.tolist(), "activation": curve(result).tolist(), "activation_nonsticky": curve(ns).tolist(),
+        "moisture": np.maximum(m0 - result.values["evaporation_rate"] * grid, 0.0).tolist(),
+        "breaks": [o["start_simulated"] for o in openings],
+    }
+    result.extra.update({
+        "whole_clip": True,
+        "activation_knots": {"start": first, "spacing": h, "count": k},
+        "full_activation_height": h1,
+        "simulation_start": float(problem.scene.time_origin),
+        "openings": openings,
+        "nonsticky": {"values": ns.values, "l2": l2n, "converged": ns.converged, "message": ns.message},
+        "l2_ratio_nonsticky_over_sticky": {m: (l2n[m] / l2s[m] if l2s[m] > 0 else None) for m in l2s},
+        "l2_sum_ratio_nonsticky_over_sticky": sum(l2n.values()) / max(sum(l2s.values()), 1e-300),
+        "whole_clip_wall_time_s": time.perf_counter() - t0,
+    })
+    return result, ns, problem

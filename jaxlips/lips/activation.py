@@ -1,0 +1,112 @@
+"""Muscle activation over time: a(t) ≥ 0 as a table or a smooth spline (units: s, activation 1 = the
+muscles' full pull at the set's gain).
+
+Three forms drive :class:`~jaxlips.lips.muscles.MuscleSet` (its ``onset`` shifts each in time,
+``a(t − onset)``):
+
+* the presets' one ramp, smoothstep from 0 at the onset to 1 after ``rise`` (:func:`ramp`; no curve);
+* ``ActivationCurve.table(t, a)``: rows ``t, a`` linear in between and constant beyond the ends, the
+  form of ``jaxlips simulate speech --activation act.csv``;
+* ``ActivationCurve.spline(start, spacing, coefficients)``: a uniform cubic B-spline
+  ``a(t) = Σ_k c_k B((t − t_k)/h)`` with knots t_k = start + k h. C² in time and ≥ 0 whenever every
+  c_k ≥ 0 (a convex combination), so a fit keeps a(t) positive by fitting log c_k; inside
+  [t_1, t_{K−2}] the basis sums to 1 (a constant c gives a(t) = c), and it falls to 0 within 2h
+  beyond the first and last knots. Its smoothness penalty, for a fit's residual:
+  :func:`second_differences`.
+
+Either curve is linear in its values, so forward-mode derivatives w.r.t. them are exact.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, ArrayLike, Float
+
+__all__ = ["ActivationCurve", "ramp", "bspline_basis", "second_differences", "read_activation_csv"]
+
+KINDS = ("linear", "bspline")
+
+
+def ramp(t: ArrayLike, onset: ArrayLike, rise: ArrayLike) -> Array:
+    """Smoothstep ramp from 0 at ``onset`` to 1 at ``onset + rise`` (C¹)."""
+    x = jnp.clip((jnp.asarray(t) - onset) / rise, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def bspline_basis(x: ArrayLike) -> Array:
+    """The cardinal cubic B-spline B(x), support [−2, 2], B(0) = 2/3 (elementwise)."""
+    ax = jnp.abs(jnp.asarray(x))
+    inner = (4.0 - 6.0 * ax**2 + 3.0 * ax**3) / 6.0
+    outer = (2.0 - ax) ** 3 / 6.0
+    return jnp.where(ax < 1.0, inner, jnp.where(ax < 2.0, outer, 0.0))
+
+
+class ActivationCurve(eqx.Module):
+    """a(t) from K knots (see the module doc): ``times`` (K,) s, ``values`` (K,) (table values or
+    B-spline coefficients, ≥ 0), ``kind`` ``"linear"`` or ``"bspline"`` (static)."""
+
+    times: Float[Array, " K"]
+    values: Float[Array, " K"]
+    kind: str = eqx.field(static=True, default="linear")
+
+    @staticmethod
+    def table(times: ArrayLike, values: ArrayLike, dtype=jnp.float32) -> "ActivationCurve":
+        """Rows ``t, a``: strictly increasing times (s), finite non-negative activations."""
+        t = np.asarray(times, np.float64).reshape(-1)
+        a = np.asarray(values, np.float64).reshape(-1)
+        if t.shape != a.shape or t.size < 1:
+            raise ValueError(f"activation needs as many times as values (got {t.size} and {a.size}), at least one")
+        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(a))):
+            raise ValueError("activation times and values must be finite")
+        if np.any(np.diff(t) <= 0):
+            raise ValueError("activation times must be strictly increasing")
+        if np.any(a < 0):
+            raise ValueError(f"activation must be >= 0 (got {a.min():g} at t = {t[a.argmin()]:g} s)")
+        return ActivationCurve(jnp.asarray(t, dtype), jnp.asarray(a, dtype), "linear")
+
+    @staticmethod
+    def spline(start: float, spacing: float, coefficients: ArrayLike, dtype=jnp.float32) -> "ActivationCurve":
+        """A uniform cubic B-spline with knots ``start + k·spacing`` (s) and coefficients (K,) ≥ 0."""
+        c = np.asarray(coefficients, np.float64).reshape(-1)
+        if not spacing > 0:
+            raise ValueError(f"spline knot spacing must be > 0 s, got {spacing}")
+        if c.size < 4 or not np.all(np.isfinite(c)) or np.any(c < 0):
+            raise ValueError("a spline activation needs >= 4 finite non-negative coefficients")
+        return ActivationCurve(jnp.asarray(start + spacing * np.arange(c.size), dtype), jnp.asarray(c, dtype), "bspline")
+
+    @property
+    def spacing(self) -> Array:
+        """Knot spacing h (s) of a spline (its times are uniform)."""
+        return self.times[1] - self.times[0]
+
+    def __call__(self, t: ArrayLike) -> Array:
+        """a(t); ``t`` a scalar or an array (elementwise)."""
+        t = jnp.asarray(t, self.values.dtype)
+        if self.kind == "linear":
+            return jnp.interp(t, self.times, self.values)
+        x = (t[..., None] - self.times) / self.spacing
+        return jnp.sum(self.values * bspline_basis(x), axis=-1)
+
+
+def second_differences(values: Float[Array, " K"]) -> Float[Array, " K-2"]:
+    """c_{k−1} − 2 c_k + c_{k+1}: a curve's roughness, as residual rows (zero for a straight line)."""
+    return values[:-2] - 2.0 * values[1:-1] + values[2:]
+
+
+def read_activation_csv(path) -> tuple[np.ndarray, np.ndarray]:
+    """``t,a`` rows from a CSV file (an optional header line; comments with ``#``) -> (times, values).
+    Raises ValueError with the file's name on anything else."""
+    try:
+        rows = np.genfromtxt(path, delimiter=",", comments="#", dtype=np.float64, ndmin=2)
+    except (OSError, ValueError) as e:
+        raise ValueError(f"{path}: cannot read activation rows t,a: {e}") from None
+    if rows.size and np.isnan(rows[0]).all():
+        rows = rows[1:]  # a header line
+    if rows.ndim != 2 or rows.shape[0] < 1 or rows.shape[1] != 2:
+        raise ValueError(f"{path}: expected rows 't,a' (two numbers per line), got shape {rows.shape}")
+    if np.isnan(rows).any():
+        bad = int(np.flatnonzero(np.isnan(rows).any(1))[0])
+        raise ValueError(f"{path}: row {bad + 1} is not two numbers")
+    return rows[:, 0], rows[:, 1]

@@ -1,0 +1,44 @@
+"""Fixtures of the fitting tests."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from fitting import fit, make_problem
+from fitting.problem import fit_scene
+from fitting.synthetic import synthetic_video
+
+FPS = 60.0
+
+
+def _recover(glue: float, evaporation: float) -> None:
+    """Render, extract and fit from a start 2× off with the defaults (the start search and 3 LM runs on
+    the curves smoothed over 2 frames, then LM on the curves as measured from each of their ends);
+    coarse mesh, 60 fps, float32, the mesh's default Δt (the same for the synthetic video and the fit).
+    The glue strength and evaporation rate must come back within 5 %; the muscle gain is fitted as
+    the nuisance it is on a real video, from its default."""
+    truth = {"glue_strength": glue, "evaporation_rate": evaporation}
+    synthetic = synthetic_video(fps=FPS, dtype=jnp.float32, truth=truth)
+    scene = fit_scene("single", synthetic.mesh, fps=FPS, dtype=jnp.float32)
+    names = ("glue_strength", "evaporation_rate", "muscle_gain")
+    problem = make_problem(scene, synthetic.target, names=names)
+    start = {"glue_strength": 2 * truth["glue_strength"], "evaporation_rate": 2 * truth["evaporation_rate"],
+             "muscle_gain": float(scene.muscles.gain)}
+    result = fit(problem, start, max_steps=20, progress=False)
+    assert result.converged, result.summary()
+    assert result.loss < 0.01 * result.start_loss, result.summary()
+    for name in ("glue_strength", "evaporation_rate"):
+        rel = result.values[name] / truth[name] - 1
+        assert abs(rel) <= 0.05, (name, rel, result.summary())
+        assert np.isfinite(result.stderr[name]) and result.stderr[name] > 0
+    ends = result.extra["lm_starts"]
+    assert len(ends) == 3 and result.extra["coarse_stage_blur_frames"] == 2.0  # 3 coarse runs, 3 fine ones
+    assert result.n_jacobian_evals == result.iterations  # one per LM step, none after
+
+
+@pytest.fixture
+def recover():
+    """``recover(glue, evaporation)``: the whole-chain recovery check (see ``_recover``)."""
+    return _recover

@@ -1,0 +1,100 @@
+"""The whole-clip fit's parts: the activation spline as fitted unknowns, its smoothness rows, the error
+bars with a penalty, the start from the video's height curve, and the openings' report."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from fitting import unknowns, values_of
+from fitting.clip import (
+    FLOOR, KNOTS_PER_SECOND, LAG, REST_LEAD, activation_knots, start_activation, whole_clip_problem,
+)
+from fitting.covariance import covariance
+from fitting.errors import FitError
+from fitting.problem import residuals
+from fitting.target import Target
+from jaxlips import mouth_mesh
+from jaxlips.lips.activation import second_differences
+from jaxlips.lips.parameters import LipParameters, flat_names
+
+
+@pytest.fixture(scope="module")
+def target():
+    t = np.arange(40) / 60.0
+    height = np.where((t > 0.2) & (t < 0.5), 0.2, 0.0)
+    values = np.stack([0.1 * height, 2 * height, height])
+    return Target(t=t, values=values, count=(height > 0).astype(int), source="steps")
+
+
+def test_knots_cover_the_simulation_from_rest_to_past_the_end(target):
+    first, h, k = activation_knots(target)
+    assert h == pytest.approx(1 / KNOTS_PER_SECOND)
+    assert first == pytest.approx(target.start - REST_LEAD - h)
+    assert first + (k - 1) * h >= target.end + 2 * h - 1e-9
+    with pytest.raises(FitError, match="knots per second"):
+        activation_knots(target, 0.0)
+
+
+def test_the_start_activation_follows_the_height(target):
+    first, h, k = activation_knots(target)
+    times = first + h * np.arange(k)
+    c = start_activation(target, times, full_height=0.25)
+    expect = np.interp(times + LAG, target.t, target.values[2], left=0, right=0) / 0.25
+    np.testing.assert_allclose(c, np.maximum(expect, FLOOR))
+    assert c.min() == FLOOR and c.max() == pytest.approx(0.8)
+
+
+def test_array_parameters_are_named_by_element_and_round_trip(target):
+    problem = whole_clip_problem("single", mouth_mesh("coarse"), target, fps=60.0, smoothness=0.3)
+    k = activation_knots(target)[2]
+    c = np.linspace(0.1, 1.0, k)
+    y = unknowns(problem, {"glue_strength": 0.1, "evaporation_rate": 50.0, "activation": c})
+    names = flat_names(y)
+    assert names[:2] == ("glue_strength", "evaporation_rate") and names[2:] == tuple(f"activation[{i}]" for i in range(k))
+    v = values_of(y)
+    np.testing.assert_allclose([v[n] for n in names[2:]], c, rtol=1e-6)
+    again = unknowns(problem, v)  # by element, as a result's values hold them
+    np.testing.assert_allclose(np.asarray(again.activation), np.asarray(y.activation))
+    with pytest.raises(FitError, match="shape"):
+        unknowns(problem, {"glue_strength": 0.1, "evaporation_rate": 50.0, "activation": c[:-1]})
+    # the smoothness rows: ω·Δ²c after the 3T data rows
+    r = np.asarray(jax.jit(residuals)(y, problem))
+    assert problem.num_penalty_rows == k - 2 and r.shape == (3 * len(target.t) + k - 2,)
+    np.testing.assert_allclose(r[-(k - 2):], 0.3 * np.asarray(second_differences(jnp.asarray(c))), atol=1e-6)
+
+
+def test_fitting_the_activation_needs_a_curve(target):
+    from fitting import fit_scene, make_problem
+
+    scene = fit_scene("single", mouth_mesh("coarse"), fps=60.0)
+    with pytest.raises(FitError, match="activation curve"):
+        make_problem(scene, target, ("glue_strength", "activation"))
+    assert "activation" not in scene.parameters().names()  # a ramp scene has no knots
+
+
+def test_penalty_rows_are_a_prior_not_data():
+    """Linear least squares with a ridge-like penalty: the Gauss–Newton covariance is s²·H⁻¹ with H from
+    data and penalty rows and s² from the data rows alone; the sandwich's scores are the data's."""
+    rng = np.random.default_rng(1)
+    x = rng.normal(size=(60, 4))
+    pen = 0.5 * np.eye(4)[:2]
+    jac = np.vstack([x, pen])
+    res = np.concatenate([rng.normal(size=60), np.zeros(2)])
+    h_inv = np.linalg.inv(jac.T @ jac)
+    s2 = np.sum(res[:60] ** 2) / (60 - 4)
+    np.testing.assert_allclose(covariance(jac, res, method="gauss-newton", penalty_rows=2), s2 * h_inv, rtol=1e-10)
+    scores = x * res[:60, None]
+    meat = scores.T @ scores
+    hac0 = covariance(jac, res, method="hac", penalty_rows=2, bandwidth=0, blocks=1)
+    np.testing.assert_allclose(hac0, 60 / 56 * h_inv @ meat @ h_inv, rtol=1e-10)
+    # the prior shrinks the variance of the penalised directions
+    plain = covariance(x, res[:60], method="gauss-newton")
+    assert np.all(np.diag(covariance(jac, res, method="gauss-newton", penalty_rows=2))[:2] < np.diag(plain)[:2])
+
+
+def test_lip_parameters_values_flatten_arrays():
+    p = LipParameters(glue_strength=jnp.asarray(0.1), activation=jnp.asarray([1.0, 2.0]))
+    assert p.values() == {"glue_strength": pytest.approx(0.1), "activation[0]": 1.0, "activation[1]": 2.0}
