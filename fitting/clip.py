@@ -3,18 +3,27 @@ evaporation rate, and a muscle activation a(t) over the clip as the nuisance.
 
 A break at one instant measures only the product g·s(M(t)) there; breaks at several times of one clip,
 each at its own moisture M(t) = M₀ − φt, separate g from φ. The model follows a mouth past its first
-opening: the activation is a cubic B-spline (:class:`~jaxlips.lips.activation.ActivationCurve`,
-:data:`KNOTS_PER_SECOND` knots per second, coefficients fitted as logarithms so a(t) ≥ 0), the lips
+opening: the activation is a rectified cubic B-spline, a(t) = w·softplus(Σ c_k B_k(t)/w)
+(:meth:`~jaxlips.lips.activation.ActivationCurve.rectified_spline`, :data:`KNOTS_PER_SECOND` knots
+per second: a(t) > 0, and it can fall from a full pull to a closed mouth within one knot spacing), the lips
 close under the tissue's elasticity when it falls, touch (contact) and their saliva re-forms
-(:mod:`jaxlips.lips.contact`).
+(:mod:`jaxlips.lips.contact`). The Jacobian is forward mode with every tangent batched
+(:mod:`fitting.jacobian`): 2 + K columns, about 0.86 of a forward run each (measured: 22 columns of
+the 3.2 s clip, 19× a forward run). Following each knot's column only for a while after its support
+(restarting from kept states) took 1/1.63 of that at the clip's true activation with 2e-4 error, but
+missed 60 % of a knot's column at a fit's start, where a closure did not heal and the knot moved the
+residuals 1.5 s later: the mouth's memory is not bounded, so that was removed again. The Jacobian is forward mode with every tangent batched
+(:mod:`fitting.jacobian`): 2 + K columns, about 0.86 of a forward run each (measured: 22 columns of
+the 3.2 s clip, 19× a forward run).
 
 The steps (:func:`fit_whole_clip`):
 
 1. **Knots and their start** (:func:`activation_knots`, :func:`start_activation`): knots every
    1/:data:`KNOTS_PER_SECOND` s from before the simulation's start (at rest, :data:`REST_LEAD` s
-   before the clip's first frame) to past its end; the start coefficients follow the video's own
-   height curve, a(t) ≈ height(t + :data:`LAG`)/H₁ with H₁ the non-sticky model's height at full
-   activation (one simulation, :func:`full_activation_height`).
+   before the clip's first frame) to past its end; the start values are the least-squares spline of
+   the video's own height curve, height(t + :data:`LAG`)/H₁ − :data:`CLOSED` (H₁ the non-sticky
+   model's height at full activation, one simulation, :func:`full_activation_height`; the offset puts
+   the spline below 0 where the mouth is closed, so that a ≈ 0 there and the lips touch).
 2. **Non-sticky activation fit**: a(t) alone on the non-sticky model (no glue: its height follows the
    pull at once, a problem that is cheap to reason about and has no breaking to get wrong). Its result
    is also the comparison of the paper: the non-sticky model with the same activation freedom.
@@ -43,7 +52,7 @@ import time
 import jax.numpy as jnp
 import numpy as np
 
-from jaxlips.lips.activation import ActivationCurve
+from jaxlips.lips.activation import ActivationCurve, bspline_basis
 
 from .errors import FitError
 from .problem import FitProblem, fit_scene, make_problem, simulated_curves, unknowns
@@ -51,7 +60,7 @@ from .target import Target
 from .window import MIN_WIDTH, is_open
 
 __all__ = [
-    "KNOTS_PER_SECOND", "SMOOTHNESS", "LAG", "REST_LEAD", "WHOLE_CLIP_NAMES", "activation_knots",
+    "KNOTS_PER_SECOND", "SMOOTHNESS", "LAG", "REST_LEAD", "CLOSED", "WHOLE_CLIP_NAMES", "activation_knots",
     "start_activation", "full_activation_height", "spline_scene", "whole_clip_problem", "fit_whole_clip",
     "openings_report",
 ]
@@ -64,8 +73,9 @@ SMOOTHNESS = 0.05
 LAG = 0.03
 #: seconds simulated at rest before the clip's first frame (the first frame may already be moving)
 REST_LEAD = 0.2
-#: the smallest start coefficient (log-fitted: never 0)
-FLOOR = 0.02
+#: the start spline's value where the mouth is closed (below 0: a = 0.01·softplus(−5) = 7e-5, a pull
+#: weak enough for the lips to touch within the ~1.5 µm where their saliva re-forms)
+CLOSED = 0.05
 #: what the sticky fit of a whole clip fits
 WHOLE_CLIP_NAMES = ("glue_strength", "evaporation_rate", "activation")
 
@@ -95,17 +105,22 @@ def full_activation_height(mesh, *, fps: float, dtype=jnp.float32, dt_max: float
 
 
 def start_activation(target: Target, times: np.ndarray, full_height: float) -> np.ndarray:
-    """Start coefficients (K,): the video's height at t + :data:`LAG` over H₁, at least :data:`FLOOR`
-    (0 before the first frame and after the last: the mouth at rest)."""
+    """Start values (K,) of the rectified spline with knots ``times`` (uniform): the least-squares
+    cubic spline of height(t + :data:`LAG`)/H₁ − :data:`CLOSED` on a fine grid (the height 0 before
+    the first frame and after the last: the mouth at rest)."""
     if not full_height > 0:
         raise FitError("the non-sticky model does not open at full activation: cannot start the activation")
-    h = np.interp(np.asarray(times) + LAG, target.t, target.values[2], left=0.0, right=0.0)
-    return np.maximum(h / full_height, FLOOR)
+    times = np.asarray(times, np.float64)
+    h = times[1] - times[0]
+    grid = np.linspace(times[1], times[-3], 20 * len(times))
+    goal = np.interp(grid + LAG, target.t, target.values[2], left=0.0, right=0.0) / full_height - CLOSED
+    basis = np.asarray(bspline_basis((grid[:, None] - times[None]) / h))
+    return np.linalg.lstsq(basis, goal, rcond=None)[0]
 
 
-def spline_scene(scene, start: float, spacing: float, coefficients):
-    """``scene`` with its muscles driven by the spline (onset 0: knot times are clip times)."""
-    curve = ActivationCurve.spline(start, spacing, coefficients, dtype=scene.dtype)
+def spline_scene(scene, start: float, spacing: float, values):
+    """``scene`` with its muscles driven by the rectified spline (onset 0: knot times are clip times)."""
+    curve = ActivationCurve.rectified_spline(start, spacing, values, dtype=scene.dtype)
     muscles = dataclasses.replace(scene.muscles.with_curve(curve), onset=jnp.zeros_like(scene.muscles.onset))
     return dataclasses.replace(scene, muscles=muscles)
 
@@ -114,11 +129,11 @@ def whole_clip_problem(scenario: str, mesh, target: Target, *, fps: float, names
                        coefficients=None, knots_per_second: float = KNOTS_PER_SECOND,
                        smoothness: float = SMOOTHNESS, dtype=jnp.float32, dt_max: float | None = None,
                        weights=(1.0, 1.0, 1.0)) -> FitProblem:
-    """The fit problem of the whole ``target`` for ``scenario`` with a spline activation (start
-    coefficients ``coefficients``, default all 1), simulated from rest :data:`REST_LEAD` s before its
+    """The fit problem of the whole ``target`` for ``scenario`` with a rectified-spline activation
+    (start values ``coefficients``, default all 0: a ≈ 0.007), simulated from rest :data:`REST_LEAD` s before its
     first frame."""
     first, h, k = activation_knots(target, knots_per_second)
-    c = np.ones(k) if coefficients is None else np.asarray(coefficients, np.float64)
+    c = np.zeros(k) if coefficients is None else np.asarray(coefficients, np.float64)
     if c.shape != (k,):
         raise FitError(f"the activation needs {k} coefficients, got {c.shape}")
     base = fit_scene(scenario, mesh, fps=fps, dtype=dtype, dt_max=dt_max)
@@ -163,9 +178,11 @@ def fit_whole_clip(target: Target, mesh, *, fps: float, scenario: str = "single"
                    knots_per_second: float = KNOTS_PER_SECOND, smoothness: float = SMOOTHNESS,
                    dtype=jnp.float32, dt_max: float | None = None, max_steps: int = 30, tolerance: float = 1e-3,
                    search: bool = True, starts: int = 1, blur: float = 0.0, covariance_method: str | None = None,
-                   prefit_steps: int = 8, progress: bool = True):
-    """Fit the whole ``target`` (module doc). Returns (sticky result, non-sticky result); the sticky
-    result's ``extra`` holds the knots, the openings' report and the non-sticky comparison."""
+                   prefit_steps: int = 8, nonsticky: bool = True, progress: bool = True):
+    """Fit the whole ``target`` (module doc). Returns (sticky result, non-sticky result or None, the
+    sticky problem); the sticky result's ``extra`` holds the knots, the openings' report and the
+    non-sticky comparison. ``nonsticky=False`` skips step 2 (no comparison; the sticky fit starts from
+    the height's spline)."""
     from .covariance import DEFAULT_METHOD
     from .orchestrate import fit
 
@@ -179,30 +196,32 @@ def fit_whole_clip(target: Target, mesh, *, fps: float, scenario: str = "single"
     say(f"whole clip: {target.start:g}-{target.end:g} s, activation a spline of {k} knots every {h:g} s "
         f"(start from the video's height over H1 = {h1:.3g} W)")
     tol = dict(rtol=tolerance, atol=tolerance)
-    ns_problem = whole_clip_problem("nonsticky", mesh, target, fps=fps, names=("activation",), coefficients=c0,
-                                    knots_per_second=knots_per_second, smoothness=smoothness, dtype=dtype,
-                                    dt_max=dt_max)
-    say("step 1: the activation on the non-sticky model")
-    ns = fit(ns_problem, {"activation": c0}, max_steps=prefit_steps, search=False, progress=progress,
-             covariance_method=method, **tol)
-    c_ns = np.array([ns.values[f"activation[{i}]"] for i in range(k)])
+    ns, c_ns = None, c0
+    if nonsticky:
+        ns_problem = whole_clip_problem("nonsticky", mesh, target, fps=fps, names=("activation",), coefficients=c0,
+                                        knots_per_second=knots_per_second, smoothness=smoothness, dtype=dtype,
+                                        dt_max=dt_max)
+        say("step 1: the activation on the non-sticky model")
+        ns = fit(ns_problem, {"activation": c0}, max_steps=min(prefit_steps, max_steps), search=False,
+                 progress=progress, covariance_method=method, **tol)
+        c_ns = np.array([ns.values[f"activation[{i}]"] for i in range(k)])
     problem = whole_clip_problem(scenario, mesh, target, fps=fps, coefficients=c_ns,
                                  knots_per_second=knots_per_second, smoothness=smoothness, dtype=dtype, dt_max=dt_max)
     say("step 2: glue strength, evaporation rate and the activation on the sticky model")
     values = {"glue_strength": 0.08, "evaporation_rate": 100.0, "activation": c_ns, **(start or {})}
     result = fit(problem, values, max_steps=max_steps, search=search, starts=starts, blur=blur, progress=progress,
                  covariance_method=method, **tol)
-    l2s, l2n = result.l2(), ns.l2()
+    l2s = result.l2()
     openings = openings_report(result, target, initial_moisture=float(problem.scene.moisture.initial))
     grid = np.linspace(float(problem.scene.time_origin), target.end, 400)
 
     def curve(r):
         c = np.array([r.values[f"activation[{i}]"] for i in range(k)])
-        return np.asarray(ActivationCurve.spline(first, h, c, dtype=jnp.float64 if dtype == jnp.float64 else jnp.float32)(grid))
+        return np.asarray(ActivationCurve.rectified_spline(first, h, c, dtype=dtype)(grid))
 
     m0 = float(problem.scene.moisture.initial)
     result.extra["clip_curves"] = {
-        "t": grid.tolist(), "activation": curve(result).tolist(), "activation_nonsticky": curve(ns).tolist(),
+        "t": grid.tolist(), "activation": curve(result).tolist(), "activation_nonsticky": None if ns is None else curve(ns).tolist(),
         "moisture": np.maximum(m0 - result.values["evaporation_rate"] * grid, 0.0).tolist(),
         "breaks": [o["start_simulated"] for o in openings],
     }
@@ -212,9 +231,13 @@ def fit_whole_clip(target: Target, mesh, *, fps: float, scenario: str = "single"
         "full_activation_height": h1,
         "simulation_start": float(problem.scene.time_origin),
         "openings": openings,
-        "nonsticky": {"values": ns.values, "l2": l2n, "converged": ns.converged, "message": ns.message},
-        "l2_ratio_nonsticky_over_sticky": {m: (l2n[m] / l2s[m] if l2s[m] > 0 else None) for m in l2s},
-        "l2_sum_ratio_nonsticky_over_sticky": sum(l2n.values()) / max(sum(l2s.values()), 1e-300),
         "whole_clip_wall_time_s": time.perf_counter() - t0,
     })
+    if ns is not None:
+        l2n = ns.l2()
+        result.extra.update({
+            "nonsticky": {"values": ns.values, "l2": l2n, "converged": ns.converged, "message": ns.message},
+            "l2_ratio_nonsticky_over_sticky": {m: (l2n[m] / l2s[m] if l2s[m] > 0 else None) for m in l2s},
+            "l2_sum_ratio_nonsticky_over_sticky": sum(l2n.values()) / max(sum(l2s.values()), 1e-300),
+        })
     return result, ns, problem

@@ -94,7 +94,7 @@ def _lm_runs(problem, candidates, fn, solver, max_steps, n_search, progress, his
             fn, solver, y_start, args=problem, options=dict(jac="fwd"), max_steps=max_steps, throw=False
         )
         y = sol.value
-        if not all(np.isfinite(float(v)) for v in jax.tree_util.tree_leaves(y)):
+        if not all(np.all(np.isfinite(np.asarray(v))) for v in jax.tree_util.tree_leaves(y)):
             if len(candidates) == 1:
                 raise FitError(f"the fit diverged (parameters became non-finite: {values_of(y)})")
             continue
@@ -322,6 +322,7 @@ def fit_clip(
     truth: dict[str, float] | None = None,
     stderr_method: str = DEFAULT_METHOD,
     starts: int = DEFAULT_STARTS,
+    whole_clip: bool = False,
 ):
     """Fit one clip; returns the :class:`~fitting.result.FitResult` (its ``extra`` holds the window,
     the non-sticky comparison, the truth of the demo and the wall time).
@@ -345,6 +346,9 @@ def fit_clip(
         truth: the synthetic demo's true values (default :data:`fitting.synthetic.TRUE_PARAMETERS`).
         stderr_method: the standard errors' covariance method (:data:`fitting.covariance.METHODS`).
         starts: LM runs from the start search's best distinct points (:func:`fit`).
+        whole_clip: fit every opening and closure of the clip (or of ``window``) at once, with a
+            muscle activation a(t) over it (:func:`fitting.clip.fit_whole_clip`); the demo then renders
+            the ``speech`` preset (3 s, three openings) and fits it with the ``single`` glue.
 
     Raises:
         FitError: bad input or a failed fit (one-line message). OutputError: ``out`` is not writable.
@@ -383,7 +387,8 @@ def fit_clip(
     mesh = mouth_mesh(resolution)
     if source is None:
         _say(progress, "no input: the built-in demo (a synthetic mouth with known parameters)")
-        sv = synthetic_video(scenario=scenario, resolution=mesh, dtype=jdtype, dt_max=dt_max, rise=rise, truth=given_truth)
+        demo = dict(scenario="speech", duration=3.0) if whole_clip else dict(scenario=scenario)
+        sv = synthetic_video(**demo, resolution=mesh, dtype=jdtype, dt_max=dt_max, rise=rise, truth=given_truth)
         target, fps, truth = sv.target, sv.fps, sv.truth
         names = names or ("glue_strength", "evaporation_rate", "muscle_gain")
         for n, v in truth.items():
@@ -404,12 +409,35 @@ def fit_clip(
         target = Target.from_curves(curves, source=str(path))
         fps = float(np.clip(round(1.0 / np.median(np.diff(target.t))), 10, 120))
         names = names or DEFAULT_NAMES
-        if window is None:
+        if window is None and not whole_clip:
             window = opening_window(target)
             _say(progress, f"window: the first opening, {window[0]:g} s for {window[1]:g} s "
                  "(give --from/--duration to choose another)")
     if window is not None:
         target = target.window(*window)
+    if whole_clip:
+        from .clip import fit_whole_clip
+
+        tol = dict(tolerance=tolerance)
+        result, ns, problem = fit_whole_clip(
+            target, mesh, fps=fps, scenario=scenario, start=start, dtype=jdtype, dt_max=dt_max, max_steps=max_steps,
+            search=search, covariance_method=stderr_method, progress=progress, nonsticky=nonsticky, **tol)
+        if progress:
+            print(result.summary())
+        info = {"window": list(window) if window is not None else None}
+        nonsticky_curves = None if ns is None else ns.fitted
+        if ns is not None:
+            ratio = result.extra["l2_ratio_nonsticky_over_sticky"]
+            _say(progress, "L2 ratio non-sticky / sticky, the same activation freedom (the paper found ~2.7 on "
+                 "one opening): " + ", ".join(f"{m} {r:.2f}" if r is not None else f"{m} n/a" for m, r in ratio.items())
+                 + f"; summed {result.extra['l2_sum_ratio_nonsticky_over_sticky']:.2f}")
+        for i, o in enumerate(result.extra["openings"]):
+            _say(progress, f"  opening {i + 1}: measured from {o['start_measured']:.3f} s, simulated from "
+                 + (f"{o['start_simulated']:.3f} s" if o["start_simulated"] is not None else "(none)")
+                 + f"; width {o['width_measured']:.3f} vs {o['width_simulated']:.3f} W"
+                 + (f"; moisture {o['moisture_at_start']:.1f}" if o["moisture_at_start"] is not None else ""))
+        return _finish(result, problem, mesh, fps, nonsticky_curves, info, truth, scenario, resolution, target,
+                       extra, t0, out, video, progress)
     scene = fit_scene(scenario, mesh, fps=fps, dtype=jdtype, rise=rise, dt_max=dt_max)
     problem = make_problem(scene, target, names)
     given_onset = "onset" in start
@@ -449,6 +477,13 @@ def fit_clip(
             f"{m} {l2s[m]:.3g} vs {l2n[m]:.3g}" for m in l2s))
         _say(progress, "L2 ratio non-sticky / sticky (above 1: the sticky model follows the video better; the paper "
              "found ~2.7): " + ", ".join(f"{m} {r:.2f}" if r is not None else f"{m} n/a" for m, r in ratio.items()))
+    return _finish(result, problem, mesh, fps, nonsticky_curves, info, truth, scenario, resolution, target, extra, t0,
+                   out, video, progress)
+
+
+def _finish(result, problem, mesh, fps, nonsticky_curves, info, truth, scenario, resolution, target, extra, t0, out,
+            video, progress):
+    """The common end of :func:`fit_clip`: the truth's comparison, the result's extra, the files."""
     if truth is not None:
         info["truth"] = truth
         rel = {k: result.values[k] / v - 1 for k, v in truth.items() if k in result.values}

@@ -63,7 +63,10 @@ __all__ = [
     "start_values",
     "fitted_scene",
     "simulated_curves",
+    "trajectory_curves",
+    "with_rest",
     "residuals",
+    "residuals_of_curves",
 ]
 
 #: Muscle activation ramp (s) of the fitted scenes. The presets ramp in 0.25 s, so the lips tear open
@@ -80,11 +83,13 @@ DEFAULT_START = {"evaporation_rate": 100.0}
 
 
 def fit_scene(scenario: str, mesh, *, fps: float, dtype=jnp.float32, rise: float = OPENING_RISE,
-              dt_max: float | None = None, **params) -> Scene:
+              dt_max: float | None = None, activation=None, **params) -> Scene:
     """The smooth (differentiable) scene a fit starts from: the ``scenario`` preset on ``mesh`` at
-    ``fps`` with the fitting ramp ``rise``; ``params``: values of :class:`LipParameters` fields
+    ``fps`` with the fitting ramp ``rise`` (or the preset's own activation, or ``activation`` rows
+    (times, values)); ``params``: values of :class:`LipParameters` fields
     (:meth:`~jaxlips.lips.scene.Scene.with_parameters`)."""
-    scene, _ = scenario_scene(scenario, mesh, fps=fps, dtype=dtype, dt_max=dt_max, hard=False, rise=rise)
+    scene, _ = scenario_scene(scenario, mesh, fps=fps, dtype=dtype, dt_max=dt_max, hard=False, rise=rise,
+                              activation=activation)
     return scene.with_parameters(**params) if params else scene
 
 
@@ -100,6 +105,8 @@ class FitProblem(eqx.Module):
         tau, visible_gap: soft-metric settings (see :func:`jaxlips.render.profile.profile_metrics`).
         work_width: the target's analysis work width (px) for the measurement model; None: compare
             the soft metrics as they are.
+        blur: σ (frames) of the coarse stage's smoothing (0: none). smoothness: ω of the activation's
+            roughness rows.
     """
 
     scene: Scene
@@ -144,8 +151,9 @@ def make_problem(
     ``measurement``: pass the simulated curves through the analysis' measurement model. ``origin``:
     the clip time (s) where the simulation starts at rest (at most the target's first frame time; it may
     be negative). ``smoothness``: the weight ω of the activation's roughness rows
-    ω·(c_{k−1} − 2c_k + c_{k+1}) appended to the residuals when ``"activation"`` is fitted (a scene
-    with a spline activation; :func:`residuals`)."""
+    ω·(θ_{k−1} − 2θ_k + θ_{k+1}) of its knot values (an exp-spline's log activations) appended to the residuals when ``"activation"`` is fitted (a scene
+    with a spline activation; :func:`residuals`). ``tangent_window``: seconds each activation knot's
+    Jacobian column is followed for from the start of its support (0: the whole run, exact)."""
     names = tuple(names)
     unknown = [n for n in names if n not in PARAMETER_INFO]
     if unknown:
@@ -229,10 +237,9 @@ def fitted_scene(problem: FitProblem, y: LipParameters) -> Scene:
     return problem.scene.with_parameters(y.constrained())
 
 
-def simulated_curves(problem: FitProblem, y: LipParameters) -> tuple[Array, Array]:
-    """Simulate at ``y``: times (F+1,) from the origin and the soft metric curves (3, F+1) (area, width,
-    height)."""
-    traj = simulate(fitted_scene(problem, y), n_frames=problem.n_frames, check_finite=False)
+def trajectory_curves(problem: FitProblem, traj) -> Array:
+    """The soft metric curves (3, F) (area, width, height) of a trajectory's frames, through the
+    measurement model when the problem has one."""
 
     def metrics(p, d):
         m = profile_metrics(problem.outline, p, d, tau=problem.tau, visible_gap=problem.visible_gap)
@@ -241,9 +248,21 @@ def simulated_curves(problem: FitProblem, y: LipParameters) -> tuple[Array, Arra
     curves = jax.vmap(metrics)(traj.positions(), traj.damage).T  # (3, F)
     if problem.work_width is not None:
         curves = measured(curves, problem.work_width)
+    return curves
+
+
+def with_rest(traj, curves: Array) -> tuple[Array, Array]:
+    """Times (F+1,) from the origin and the curves (3, F+1) with the closed mouth at rest first."""
     curves = jnp.concatenate([jnp.zeros((3, 1), curves.dtype), curves], axis=1)
     times = jnp.concatenate([jnp.reshape(traj.origin, (1,)).astype(traj.time.dtype), traj.time])
     return times, curves
+
+
+def simulated_curves(problem: FitProblem, y: LipParameters) -> tuple[Array, Array]:
+    """Simulate at ``y``: times (F+1,) from the origin and the soft metric curves (3, F+1) (area, width,
+    height)."""
+    traj = simulate(fitted_scene(problem, y), n_frames=problem.n_frames, check_finite=False)
+    return with_rest(traj, trajectory_curves(problem, traj))
 
 
 def blur_matrix(n: int, sigma: float, dtype=jnp.float32) -> Array:
@@ -260,6 +279,12 @@ def residuals(y: LipParameters, problem: FitProblem) -> Array:
     ``problem.blur`` σ > 0 frames, the simulated and target curves are both smoothed over time first
     (:func:`blur_matrix`: the coarse stage of :func:`fitting.orchestrate.fit`)."""
     times, curves = simulated_curves(problem, y)
+    return residuals_of_curves(problem, times, curves, y)
+
+
+def residuals_of_curves(problem: FitProblem, times: Array, curves: Array, y: LipParameters) -> Array:
+    """The residuals (:func:`residuals`) from simulated ``times`` (F+1,) and ``curves`` (3, F+1) and
+    the unknowns ``y`` (for the activation's smoothness rows)."""
     sim = jax.vmap(lambda c: jnp.interp(problem.t, times, c))(curves)  # (3, T)
     diff = sim - problem.target
     if problem.blur > 0:
@@ -268,6 +293,6 @@ def residuals(y: LipParameters, problem: FitProblem) -> Array:
     # in the unknowns' dtype: a float32 problem stays float32 when x64 is on (optimistix needs one structure)
     out = (diff * problem.scale[:, None]).reshape(-1).astype(dtype)
     if problem.num_penalty_rows:
-        rough = problem.smoothness * second_differences(jnp.exp(y.activation))
+        rough = problem.smoothness * second_differences(y.activation)
         out = jnp.concatenate([out, rough.astype(dtype)])
     return out

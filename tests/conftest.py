@@ -3,9 +3,20 @@
 from __future__ import annotations
 
 import os
+import shutil
+import tempfile
 
-import jax
-import pytest
+# One persistent XLA compilation cache for the whole test session, shared by the xdist workers and by
+# the processes the tests start (the notebook's kernel, the commands): the same coarse-mesh
+# simulations and Jacobians are compiled once instead of once per process (a 4 s compile of a
+# 0.3 s run is then read back in 0.5 s). A new, empty folder per session; removed at its end.
+_OWN_CACHE = "JAX_COMPILATION_CACHE_DIR" not in os.environ
+if _OWN_CACHE:
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="jaxlips-test-xla-cache-")
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
+
+import jax  # noqa: E402
+import pytest  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
@@ -17,6 +28,11 @@ LONG_MODULES = (
     "test_problem_fit.py", "test_notebook.py", "test_fitting_recovery.py", "test_corpus.py",
     "test_timestep.py", "test_fitting_recovery_weak_glue.py", "test_resticking.py", "test_whole_clip.py",
 )
+
+
+def pytest_unconfigure(config):
+    if _OWN_CACHE and not os.environ.get("PYTEST_XDIST_WORKER"):  # the session's own process made it
+        shutil.rmtree(os.environ["JAX_COMPILATION_CACHE_DIR"], ignore_errors=True)
 
 
 def pytest_collection_modifyitems(config, items):

@@ -65,6 +65,10 @@ def add_fit_options(p: argparse.ArgumentParser, *, corpus: bool = False) -> None
     p.add_argument("--starts", type=int, default=3,
                    help="Levenberg-Marquardt runs, from the best distinct points of the start search; the lowest "
                         "loss wins (default 3; 1 is about 3x faster and sometimes stops in a wrong local minimum)")
+    p.add_argument("--whole-clip", action="store_true",
+                   help="fit every opening and closure of the clip (or of --from/--duration) at once: shared glue "
+                        "strength and evaporation rate, the muscle activation a(t) a spline over the clip "
+                        "(default: the first opening with one activation ramp)")
     p.add_argument("--video", action="store_true", help="also render the fitted mouth to DIR/fitted.mp4")
     p.add_argument("--no-nonsticky", action="store_true", help="skip the comparison fit of the non-sticky model")
     p.add_argument("--dtype", choices=("float32", "float64"), default="float32",
@@ -118,7 +122,7 @@ def clip_options(args: argparse.Namespace) -> dict:
         box=args.box, method=args.method, threshold=args.threshold, teeth=args.teeth, hull=args.hull,
         window=window, rise=args.rise, dt_max=args.dt_max, max_steps=args.max_steps, tolerance=args.tolerance,
         search=not args.no_search, nonsticky=not args.no_nonsticky, dtype=args.dtype, video=args.video,
-        stderr_method=args.stderr, starts=args.starts,
+        stderr_method=args.stderr, starts=args.starts, whole_clip=args.whole_clip,
     )
 
 

@@ -53,7 +53,8 @@ CONTACT_FRACTION = 0.25
 SMOOTHING = 0.01
 #: the lips touch (their film can re-form) when the film is back at its thickness, λ < 1 + TOUCH: below
 #: every breaking threshold λ_c = 1 + (λ_max − 1) g s of a glue that holds at all (0.064 at the paper's
-#: g = 0.08; an intact film under the muscles' pull is stretched, λ > 1, and must not heal its damage).
+#: g = 0.08). A larger TOUCH re-forms bonds that are already stretched past their threshold: with 0.1
+#: (30 µm) they broke again at once, and two identical cycles no longer broke alike.
 TOUCH = 0.005
 #: width w of the touching sigmoid, in stretch units (c = 0.78 at the film's rest thickness, 0.5 at 1.5 µm
 #: of stretch, 0.06 at λ = 1.016, the threshold of a glue of 0.02, 4e-7 at the paper's 1.064).

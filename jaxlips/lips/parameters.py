@@ -62,9 +62,9 @@ class LipParameters(eqx.Module):
     tau: ArrayLike | None = parameter(
         lambda s: s.tau, unit="", positive=True, help="damage temperature τ of the smooth breaking (stretch units)")
     activation: ArrayLike | None = parameter(
-        lambda s: s.muscles.curve.values, unit="", positive=True,
-        help="the muscle activation curve's knot values (K,) (a scene with an activation curve; "
-             "jaxlips.lips.activation)")
+        lambda s: s.muscles.curve.values, unit="", positive=False,
+        help="the muscle activation curve's knot values (K,): a fit's are those of a rectified spline, "
+             "a(t) = w softplus(spline/w) > 0 (a scene with an activation curve; jaxlips.lips.activation)")
 
     def names(self) -> tuple[str, ...]:
         """The fields that are set, in declaration order."""

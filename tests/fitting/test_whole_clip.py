@@ -10,7 +10,7 @@ import pytest
 
 from fitting import unknowns, values_of
 from fitting.clip import (
-    FLOOR, KNOTS_PER_SECOND, LAG, REST_LEAD, activation_knots, start_activation, whole_clip_problem,
+    CLOSED, KNOTS_PER_SECOND, LAG, REST_LEAD, activation_knots, start_activation, whole_clip_problem,
 )
 from fitting.covariance import covariance
 from fitting.errors import FitError
@@ -42,15 +42,18 @@ def test_the_start_activation_follows_the_height(target):
     first, h, k = activation_knots(target)
     times = first + h * np.arange(k)
     c = start_activation(target, times, full_height=0.25)
-    expect = np.interp(times + LAG, target.t, target.values[2], left=0, right=0) / 0.25
-    np.testing.assert_allclose(c, np.maximum(expect, FLOOR))
-    assert c.min() == FLOOR and c.max() == pytest.approx(0.8)
+    from jaxlips.lips.activation import ActivationCurve
+
+    a = np.asarray(ActivationCurve.rectified_spline(first, h, c, dtype=jnp.float64)(target.t - LAG))
+    opened = target.values[2] > 0
+    assert np.median(a[opened]) == pytest.approx(0.8 - CLOSED, abs=0.1)  # height/H1 where open
+    assert np.median(a[~opened]) < 1e-3  # closed: the lips touch
 
 
 def test_array_parameters_are_named_by_element_and_round_trip(target):
     problem = whole_clip_problem("single", mouth_mesh("coarse"), target, fps=60.0, smoothness=0.3)
     k = activation_knots(target)[2]
-    c = np.linspace(0.1, 1.0, k)
+    c = np.linspace(-3.0, 0.5, k)
     y = unknowns(problem, {"glue_strength": 0.1, "evaporation_rate": 50.0, "activation": c})
     names = flat_names(y)
     assert names[:2] == ("glue_strength", "evaporation_rate") and names[2:] == tuple(f"activation[{i}]" for i in range(k))
@@ -98,3 +101,35 @@ def test_penalty_rows_are_a_prior_not_data():
 def test_lip_parameters_values_flatten_arrays():
     p = LipParameters(glue_strength=jnp.asarray(0.1), activation=jnp.asarray([1.0, 2.0]))
     assert p.values() == {"glue_strength": pytest.approx(0.1), "activation[0]": 1.0, "activation[1]": 2.0}
+
+
+def test_fit_command_whole_clip_writes_openings_and_panels(tmp_path):
+    """``jaxlips fit curves.csv --whole-clip --no-nonsticky`` (one LM step: the files and their contents,
+    not the convergence; the non-sticky stage is the same fit on the other preset, skipped here for
+    time): params.json has the knots by element and the openings' report; fit.png has the a(t) and
+    M(t) panels."""
+    import json
+
+    from analysis.curves import Curves, write_csv
+    from jaxlips.cli import main
+
+    t = np.arange(72) / 60.0
+    lift = (np.clip(np.minimum((t - 0.15) / 0.1, (0.5 - t) / 0.1), 0, 1)
+            + np.clip(np.minimum((t - 0.7) / 0.1, (1.05 - t) / 0.1), 0, 1))
+    height = 0.2 * lift
+    count = (height > 0.01).astype(int)
+    curves = Curves(frame=np.arange(len(t)), t=t, count=count, area=0.05 * height, width=3 * height, height=height,
+                    total_area=0.05 * height)
+    csv = tmp_path / "two.csv"
+    write_csv(curves, csv)
+    out = tmp_path / "fit"
+    rc = main(["fit", str(csv), "--whole-clip", "--max-steps", "1", "--no-search", "--no-nonsticky", "--out", str(out)])
+    assert rc in (0, 1)  # one step: converged or not, the files are written
+    doc = json.loads((out / "params.json").read_text())
+    k = doc["activation_knots"]["count"]
+    assert doc["parameters"][:2] == ["glue_strength", "evaporation_rate"] and len(doc["parameters"]) == 2 + k
+    assert all(f"activation[{i}]_stderr" in doc for i in range(k))
+    assert len(doc["openings"]) == 2  # the CSV holds 6 digits
+    assert doc["openings"][0]["start_measured"] == pytest.approx(t[count > 0][0], abs=1e-5)
+    assert doc["whole_clip"] is True and "l2_sum_ratio_nonsticky_over_sticky" not in doc
+    assert (out / "fit.png").stat().st_size > 20000

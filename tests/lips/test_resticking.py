@@ -234,3 +234,13 @@ def test_the_speech_preset_opens_three_times(coarse):
     cols = _open_columns(simulate(scene, sc.duration))
     starts = np.flatnonzero(np.diff((cols > 0).astype(int)) == 1)
     assert len(starts) == 3, cols
+
+
+def test_the_rectified_spline_follows_its_spline_above_zero_and_closes_below():
+    c = np.array([0.0, 0.0, 1.0, 1.0, 1.0, -0.2, -0.2, -0.2, 0.0, 0.0])
+    act = ActivationCurve.rectified_spline(0.0, 0.1, c, dtype=jnp.float64)
+    spline = ActivationCurve.spline(0.0, 0.1, c - c.min(), dtype=jnp.float64)  # the same basis, shifted >= 0
+    assert float(act(0.3)) == pytest.approx(float(spline(0.3)) + c.min(), rel=1e-3)  # a ≈ s where s ≫ w
+    assert 0 < float(act(0.6)) < 1e-6  # s ≈ −0.2: closed
+    with pytest.raises(ValueError, match="width"):
+        ActivationCurve.rectified_spline(0.0, 0.1, c, width=0.0)

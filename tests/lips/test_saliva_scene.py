@@ -242,7 +242,7 @@ def test_jvp_matches_central_differences(coarse):
             fd = (np.asarray(measure(*up)) - np.asarray(measure(*dn))) / (2 * h)
             assert np.linalg.norm(fd) > 0
             rels.append(np.linalg.norm(jv - fd) / np.linalg.norm(fd))
-        assert rels[-1] <= 1e-4 and rels[-1] <= rels[0], (k, jv, rels)
+        assert rels[-1] <= 1e-4 and (rels[-1] <= rels[0] or rels[-1] < 1e-6), (k, jv, rels)  # or both at round-off
 
 
 # ---------------------------------------------------------------- CLI

@@ -1,0 +1,91 @@
+"""Whole-clip fit: the cost of its Jacobian, and a synthetic recovery (run by hand).
+
+    python benchmarks/bench_whole_clip.py [--seconds 3] [--fit] [--out DIR]
+
+Renders the ``speech`` preset (three syllables, glue 0.08, evaporation 20 /s; ``--seconds`` more than
+3 repeats the syllables), extracts its curves with OpenCV, and on the coarse mesh (float32) times in
+one process, side by side: one forward run of the whole-clip problem and its forward-mode Jacobian
+(every tangent batched), as a ratio. ``--fit``: also the whole-clip fit from a start 2x off in glue
+strength and evaporation rate (fitting.clip.fit_whole_clip), its recovery, correlation and time;
+``--out DIR`` writes its params.json, curves.csv and fit.png there.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import jax
+import numpy as np
+
+
+def _timed(fn, *args):
+    out = fn(*args)
+    jax.block_until_ready(out)  # compiled
+    t0 = time.perf_counter()
+    out = fn(*args)
+    jax.block_until_ready(out)
+    return out, time.perf_counter() - t0
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seconds", type=float, default=3.0)
+    ap.add_argument("--fit", action="store_true")
+    ap.add_argument("--out", default=None)
+    args = ap.parse_args()
+
+    from fitting.clip import activation_knots, fit_whole_clip, whole_clip_problem
+    from fitting.jacobian import residuals_and_jacobian
+    from fitting.problem import residuals, unknowns
+    from fitting.synthetic import synthetic_video
+    from jaxlips.lips.presets import SPEECH_ACTIVATION
+
+    times, levels = (np.asarray(a) for a in SPEECH_ACTIVATION)
+    reps = int(np.ceil(args.seconds / times[-1]))
+    t_all = np.concatenate([times[:-1] + r * times[-1] for r in range(reps)] + [[reps * times[-1]]])
+    a_all = np.concatenate([levels[:-1]] * reps + [[0.0]])
+    truth = {"glue_strength": 0.08, "evaporation_rate": 20.0}
+    sv = synthetic_video(scenario="speech", duration=args.seconds, truth=truth, activation=(t_all, a_all))
+    target, mesh = sv.target, sv.mesh
+    first, h, k = activation_knots(target)
+    knots = first + h * np.arange(k)
+    c = np.interp(knots, t_all, a_all) - 0.05
+    problem = whole_clip_problem("single", mesh, target, fps=sv.fps)
+    y = unknowns(problem, {**truth, "activation": c})
+    _, t_fwd = _timed(jax.jit(residuals), y, problem)
+    _, t_jac = _timed(jax.jit(residuals_and_jacobian), problem, y)
+    report = {
+        "clip_s": args.seconds, "frames": problem.n_frames, "knots": k, "unknowns": k + 2,
+        "forward_s": t_fwd, "jacobian_s": t_jac, "jacobian_over_forward": t_jac / t_fwd,
+    }
+    print(json.dumps(report, indent=1), flush=True)
+    if args.fit:
+        t0 = time.perf_counter()
+        start = {k2: 2 * v for k2, v in truth.items()}
+        result, ns, _ = fit_whole_clip(target, mesh, fps=sv.fps, start=start)
+        wall = time.perf_counter() - t0
+        i, j = result.names.index("glue_strength"), result.names.index("evaporation_rate")
+        out = {n: {"fitted": result.values[n], "stderr": result.stderr[n], "true": v,
+                   "relative_error": result.values[n] / v - 1, "within_2se": abs(result.values[n] - v) <= 2 * result.stderr[n]}
+               for n, v in truth.items()}
+        out.update(correlation_glue_evaporation=float(result.correlation[i, j]), converged=result.converged,
+                   wall_s=wall, l2_sum_ratio=result.extra["l2_sum_ratio_nonsticky_over_sticky"],
+                   openings=result.extra["openings"])
+        print(json.dumps(out, indent=1), flush=True)
+        if args.out:
+            from pathlib import Path
+
+            from fitting.plots import plot_fit
+
+            d = Path(args.out)
+            d.mkdir(parents=True, exist_ok=True)
+            result.extra["truth"] = truth
+            result.write_json(d / "params.json")
+            result.write_csv(d / "curves.csv", nonsticky=ns.fitted)
+            plot_fit(result, d / "fit.png", nonsticky=ns.fitted, title="synthetic speech, whole clip")
+
+
+if __name__ == "__main__":
+    main()
