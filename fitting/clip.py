@@ -8,13 +8,11 @@ opening: the activation is a rectified cubic B-spline, a(t) = w·softplus(Σ c_k
 per second: a(t) > 0, and it can fall from a full pull to a closed mouth within one knot spacing), the lips
 close under the tissue's elasticity when it falls, touch (contact) and their saliva re-forms
 (:mod:`jaxlips.lips.contact`). The Jacobian is forward mode with every tangent batched
-(:mod:`fitting.jacobian`): 2 + K columns, about 0.86 of a forward run each (measured: 22 columns of
-the 3.2 s clip, 19× a forward run). Following each knot's column only for a while after its support
+(:mod:`fitting.jacobian`): 2 + K columns (measured by ``benchmarks/bench_whole_clip.py``: 22 columns
+of the 3 s clip, 30× a forward run). Following each knot's column only for a while after its support
 (restarting from kept states) took 1/1.63 of that at the clip's true activation with 2e-4 error, but
 missed 60 % of a knot's column at a fit's start, where a closure did not heal and the knot moved the
-residuals 1.5 s later: the mouth's memory is not bounded, so that was removed again. The Jacobian is forward mode with every tangent batched
-(:mod:`fitting.jacobian`): 2 + K columns, about 0.86 of a forward run each (measured: 22 columns of
-the 3.2 s clip, 19× a forward run).
+residuals 1.5 s later: the mouth's memory is not bounded, so that was removed again.
 
 The steps (:func:`fit_whole_clip`):
 
