@@ -179,8 +179,8 @@ def fit_whole_clip(target: Target, mesh, *, fps: float, scenario: str = "single"
                    prefit_steps: int = 8, nonsticky: bool = True, progress: bool = True):
     """Fit the whole ``target`` (module doc). Returns (sticky result, non-sticky result or None, the
     sticky problem); the sticky result's ``extra`` holds the knots, the openings' report and the
-    non-sticky comparison. ``nonsticky=False`` skips step 2 (no comparison; the sticky fit starts from
-    the height's spline)."""
+    non-sticky comparison. ``nonsticky=False`` skips step 2 of the module doc (the non-sticky stage: no
+    comparison, and the sticky fit starts from the height's spline)."""
     from .covariance import DEFAULT_METHOD
     from .orchestrate import fit
 
@@ -219,7 +219,8 @@ def fit_whole_clip(target: Target, mesh, *, fps: float, scenario: str = "single"
 
     m0 = float(problem.scene.moisture.initial)
     result.extra["clip_curves"] = {
-        "t": grid.tolist(), "activation": curve(result).tolist(), "activation_nonsticky": None if ns is None else curve(ns).tolist(),
+        "t": grid.tolist(), "activation": curve(result).tolist(),
+        "activation_nonsticky": None if ns is None else curve(ns).tolist(),
         "moisture": np.maximum(m0 - result.values["evaporation_rate"] * grid, 0.0).tolist(),
         "breaks": [o["start_simulated"] for o in openings],
     }

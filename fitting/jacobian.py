@@ -9,7 +9,6 @@ every linearisation point of the time loop. The P tangents go through the simula
 paper mouth over 3 tangents 4.57× against 26.7× with ``lax.map``). A single tangent is a plain JVP.
 The unknowns are a pytree (:class:`~jaxlips.lips.parameters.LipParameters`); the Jacobian's columns
 follow its flattening (:func:`jax.flatten_util.ravel_pytree`), the order of ``problem.names``.
-
 """
 
 from __future__ import annotations

@@ -63,10 +63,7 @@ __all__ = [
     "start_values",
     "fitted_scene",
     "simulated_curves",
-    "trajectory_curves",
-    "with_rest",
     "residuals",
-    "residuals_of_curves",
 ]
 
 #: Muscle activation ramp (s) of the fitted scenes. The presets ramp in 0.25 s, so the lips tear open
@@ -151,9 +148,8 @@ def make_problem(
     ``measurement``: pass the simulated curves through the analysis' measurement model. ``origin``:
     the clip time (s) where the simulation starts at rest (at most the target's first frame time; it may
     be negative). ``smoothness``: the weight ω of the activation's roughness rows
-    ω·(θ_{k−1} − 2θ_k + θ_{k+1}) of its knot values (an exp-spline's log activations) appended to the residuals when ``"activation"`` is fitted (a scene
-    with a spline activation; :func:`residuals`). ``tangent_window``: seconds each activation knot's
-    Jacobian column is followed for from the start of its support (0: the whole run, exact)."""
+    ω·(c_{k−1} − 2c_k + c_{k+1}) of its knot values, appended to the residuals when ``"activation"``
+    is fitted (a scene with an activation curve; :func:`residuals`)."""
     names = tuple(names)
     unknown = [n for n in names if n not in PARAMETER_INFO]
     if unknown:
@@ -228,7 +224,7 @@ def start_values(problem: FitProblem) -> dict[str, float]:
     out = problem.scene.parameters(problem.names).values()
     for n, v in out.items():
         if PARAMETER_INFO[base_name(n)].positive and not v > 0:
-            out[n] = DEFAULT_START[n] if n in DEFAULT_START else 1e-3
+            out[n] = DEFAULT_START[n]
     return out
 
 
@@ -237,9 +233,10 @@ def fitted_scene(problem: FitProblem, y: LipParameters) -> Scene:
     return problem.scene.with_parameters(y.constrained())
 
 
-def trajectory_curves(problem: FitProblem, traj) -> Array:
-    """The soft metric curves (3, F) (area, width, height) of a trajectory's frames, through the
-    measurement model when the problem has one."""
+def simulated_curves(problem: FitProblem, y: LipParameters) -> tuple[Array, Array]:
+    """Simulate at ``y``: times (F+1,) from the origin and the soft metric curves (3, F+1) (area, width,
+    height)."""
+    traj = simulate(fitted_scene(problem, y), n_frames=problem.n_frames, check_finite=False)
 
     def metrics(p, d):
         m = profile_metrics(problem.outline, p, d, tau=problem.tau, visible_gap=problem.visible_gap)
@@ -248,21 +245,9 @@ def trajectory_curves(problem: FitProblem, traj) -> Array:
     curves = jax.vmap(metrics)(traj.positions(), traj.damage).T  # (3, F)
     if problem.work_width is not None:
         curves = measured(curves, problem.work_width)
-    return curves
-
-
-def with_rest(traj, curves: Array) -> tuple[Array, Array]:
-    """Times (F+1,) from the origin and the curves (3, F+1) with the closed mouth at rest first."""
     curves = jnp.concatenate([jnp.zeros((3, 1), curves.dtype), curves], axis=1)
     times = jnp.concatenate([jnp.reshape(traj.origin, (1,)).astype(traj.time.dtype), traj.time])
     return times, curves
-
-
-def simulated_curves(problem: FitProblem, y: LipParameters) -> tuple[Array, Array]:
-    """Simulate at ``y``: times (F+1,) from the origin and the soft metric curves (3, F+1) (area, width,
-    height)."""
-    traj = simulate(fitted_scene(problem, y), n_frames=problem.n_frames, check_finite=False)
-    return with_rest(traj, trajectory_curves(problem, traj))
 
 
 def blur_matrix(n: int, sigma: float, dtype=jnp.float32) -> Array:
@@ -279,12 +264,6 @@ def residuals(y: LipParameters, problem: FitProblem) -> Array:
     ``problem.blur`` σ > 0 frames, the simulated and target curves are both smoothed over time first
     (:func:`blur_matrix`: the coarse stage of :func:`fitting.orchestrate.fit`)."""
     times, curves = simulated_curves(problem, y)
-    return residuals_of_curves(problem, times, curves, y)
-
-
-def residuals_of_curves(problem: FitProblem, times: Array, curves: Array, y: LipParameters) -> Array:
-    """The residuals (:func:`residuals`) from simulated ``times`` (F+1,) and ``curves`` (3, F+1) and
-    the unknowns ``y`` (for the activation's smoothness rows)."""
     sim = jax.vmap(lambda c: jnp.interp(problem.t, times, c))(curves)  # (3, T)
     diff = sim - problem.target
     if problem.blur > 0:
