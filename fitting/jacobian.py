@@ -46,27 +46,20 @@ def jacobian(problem: FitProblem, y: LipParameters) -> Array:
     return residuals_and_jacobian(problem, y)[1]
 
 
-def residual_function(
-    *, on_residual: Callable[[], None] | None = None, on_jacobian: Callable[[], None] | None = None
-) -> Callable[[LipParameters, FitProblem], Array]:
-    """``fn(y, problem) -> residuals`` for optimistix, with the streaming forward-mode Jacobian.
+@jax.custom_jvp
+def _fit_residuals(y, problem):
+    return residuals(y, problem)
 
-    ``on_residual`` / ``on_jacobian`` are called (on the host) each time a residual vector or a
-    Jacobian is evaluated, to count simulations. Only the unknowns are differentiated.
-    """
 
-    @jax.custom_jvp
-    def fn(y, problem):
-        if on_residual is not None:
-            jax.debug.callback(on_residual)
-        return residuals(y, problem)
+@_fit_residuals.defjvp
+def _fit_residuals_jvp(primals, tangents):
+    y, problem = primals
+    ys, jac = residuals_and_jacobian(problem, y)
+    return ys, jac @ ravel_pytree(tangents[0])[0]
 
-    @fn.defjvp
-    def fn_jvp(primals, tangents):
-        y, problem = primals
-        if on_jacobian is not None:
-            jax.debug.callback(on_jacobian)
-        ys, jac = residuals_and_jacobian(problem, y)
-        return ys, jac @ ravel_pytree(tangents[0])[0]
 
-    return fn
+def residual_function() -> Callable[[LipParameters, FitProblem], Array]:
+    """``fn(y, problem) -> residuals`` for optimistix, with the streaming forward-mode Jacobian. Only
+    the unknowns are differentiated. One function for every fit (no closures, no host callbacks), so
+    that the compiled solver step is reused and can be cached (:mod:`fitting.solver`)."""
+    return _fit_residuals

@@ -2,8 +2,8 @@
 
 :func:`fit` runs the parts in turn: :func:`~fitting.problem.start_values` and
 :func:`~fitting.problem.unknowns` (the start), :func:`~fitting.search.search_start` (a log grid of
-the saliva parameters), :class:`~fitting.solver.LevenbergMarquardt` through ``optimistix.least_squares``
-with the streaming Jacobian (:func:`~fitting.jacobian.residual_function`), then
+the saliva parameters), :class:`~fitting.solver.LevenbergMarquardt` stepped by
+:func:`~fitting.solver.least_squares` with the streaming Jacobian (:func:`~fitting.jacobian.residual_function`), then
 :func:`~fitting.covariance.standard_errors`, packed into a :class:`~fitting.result.FitResult`.
 
 :func:`fit_clip` is what ``jaxlips fit`` runs and what :func:`fitting.corpus.fit_many` runs on each
@@ -41,7 +41,7 @@ from .jacobian import residual_function
 from .problem import FitProblem, residuals, simulated_curves, start_values, unknowns, values_of
 from .result import FitResult
 from .search import search_candidates
-from .solver import LevenbergMarquardt, final_residuals_and_jacobian, solve_message, termination_norm
+from .solver import LevenbergMarquardt, final_residuals_and_jacobian, least_squares, solve_message, termination_norm
 
 __all__ = ["fit", "fit_clip", "write_outputs", "is_complete", "NONSTICKY_MAX_STEPS", "OUTPUT_FILES", "DEFAULT_STARTS",
            "DEFAULT_BLUR"]
@@ -75,7 +75,7 @@ def _print_progress(entry: dict) -> None:
           file=sys.stderr, flush=True)
 
 
-def _lm_runs(problem, candidates, fn, solver, max_steps, n_search, progress, history_of,
+def _lm_runs(problem, candidates, solver, max_steps, n_search, progress, history_of, on_step,
              label: str = "loss") -> list[dict]:
     """Levenberg–Marquardt from each (unknowns, loss) candidate; the runs that stayed finite, each with
     its solution, end, residuals, Jacobian there, loss and its iterations' history."""
@@ -90,9 +90,7 @@ def _lm_runs(problem, candidates, fn, solver, max_steps, n_search, progress, his
             pars = _brief(values_of(y_start))
             print(f"  Levenberg-Marquardt from start {k + 1}/{len(candidates)} ({label} {start_loss:.6e}): {pars}",
                   file=sys.stderr, flush=True)
-        sol = optx.least_squares(
-            fn, solver, y_start, args=problem, options=dict(jac="fwd"), max_steps=max_steps, throw=False
-        )
+        sol = least_squares(residual_function(), solver, y_start, problem, max_steps=max_steps, on_step=on_step)
         y = sol.value
         if not all(np.all(np.isfinite(np.asarray(v))) for v in jax.tree_util.tree_leaves(y)):
             if len(candidates) == 1:
@@ -108,6 +106,12 @@ def _lm_runs(problem, candidates, fn, solver, max_steps, n_search, progress, his
     if not runs:
         raise FitError("the fit diverged from every start (parameters or residuals became non-finite)")
     return runs
+
+
+#: The fine stage refines only the coarse ends whose loss is within this factor of the best coarse end:
+#: an end 10x worse sits in another basin (on the weak-glue recovery clip, (0.05, 160 /s), the end at
+#: 28x the best refined to 46x the winner's loss in 6 steps, a fifth of the fit's steps).
+FINE_STAGE_RATIO = 10.0
 
 
 class _History:
@@ -155,7 +159,8 @@ def fit(
 
     ``blur`` (σ in frames, with ``search``): the search and those runs see the curves smoothed over
     time (:func:`~fitting.problem.blur_matrix`, simulated and target alike), then LM on the curves as
-    they are runs from each of their ends, and the lowest loss of these wins. Why: the zipper opens the mouth column by
+    they are runs from each of their ends within :data:`FINE_STAGE_RATIO` of the best coarse loss, and the
+    lowest loss of these wins. Why: the zipper opens the mouth column by
     column, so the width steps, and a break moving across a frame time changes the residual at once:
     the loss is rugged on a scale of a few per cent, with small local minima that stop LM. Measured
     on synthetic clips from a start 2× off: (g, φ) = (0.12, 60) came back at (0.119, 41.0) without
@@ -176,31 +181,22 @@ def fit(
         if np.ndim(start.get(n, 0.0)):
             start.update({f"{n}[{k}]": float(v) for k, v in enumerate(np.ravel(start.pop(n)))})
     report_to = progress if callable(progress) else (_print_progress if progress else None)
-    counts = {"res": 0, "jac": 0}
     history_of = _History()  # the current LM run's reported iterations
 
-    def on_res():
-        counts["res"] += 1
-
-    def on_jac():
-        counts["jac"] += 1
-
-    def report(step, loss, step_size, y):
-        entry = {"iteration": int(step), "loss": float(loss), "step_size": float(step_size), **values_of(y)}
+    def on_step(step):
+        entry = {"iteration": step["iteration"], "loss": step["loss"], "step_size": step["step_size"],
+                 **values_of(step["y"])}
         history_of.current.append(entry)
         if report_to is not None:
             report_to(entry)
 
-    def verbose(**kw):
-        jax.debug.callback(report, kw["num_steps"][1], kw["loss_this_step"][1], kw["step_size"][1], kw["y"][1])
-
-    fn = residual_function(on_residual=on_res, on_jacobian=on_jac)
-    solver = LevenbergMarquardt(rtol=rtol, atol=atol, norm=termination_norm, verbose=verbose)
+    solver = LevenbergMarquardt(rtol=rtol, atol=atol, norm=termination_norm)
     t0 = time.perf_counter()
     start_res = np.asarray(jax.jit(residuals)(y0, problem))
     if not np.all(np.isfinite(start_res)):
         raise FitError("the simulation at the start values produced NaN/inf; choose other start values")
-    coarse = dataclasses.replace(problem, blur=float(blur)) if search and blur > 0 else problem
+    coarse = (dataclasses.replace(problem, blur=jnp.asarray(blur, problem.scene.dtype)) if search and blur > 0
+              else problem)
     if coarse is problem:
         known = 0.5 * float(np.sum(start_res.astype(np.float64) ** 2))  # θ0 ran already: not again
     else:
@@ -221,23 +217,29 @@ def fit(
     if coarse is not problem and progress is True:
         print(f"  coarse stage: the curves smoothed over {blur:g} frames (the loss's small local minima "
               "smoothed away)", file=sys.stderr, flush=True)
-    coarse_runs = _lm_runs(coarse, candidates, fn, solver, max_steps, n_search, progress, history_of)
+    coarse_runs = _lm_runs(coarse, candidates, solver, max_steps, n_search, progress, history_of, on_step)
     fine_runs = []
     if coarse is not problem:  # the fine stage: the curves as they are, from every coarse end
         if progress is True:
             print("  fine stage: the curves as measured, from each end of the coarse stage", file=sys.stderr, flush=True)
-        fine_runs = _lm_runs(problem, [(r["y"], r["loss"]) for r in coarse_runs], fn, solver, max_steps, 0, progress,
-                             history_of, label="its loss in the coarse stage")
+        best_coarse = min(r["loss"] for r in coarse_runs)
+        kept = [r for r in coarse_runs if r["loss"] <= FINE_STAGE_RATIO * best_coarse]
+        if progress is True and len(kept) < len(coarse_runs):
+            print(f"  ({len(coarse_runs) - len(kept)} coarse end(s) above {FINE_STAGE_RATIO:g}x the best coarse loss: "
+                  "not refined)", file=sys.stderr, flush=True)
+        fine_runs = _lm_runs(problem, [(r["y"], r["loss"]) for r in kept], solver, max_steps, 0, progress,
+                             history_of, on_step, label="its loss in the coarse stage")
         for f in fine_runs:
-            f["history"] = coarse_runs[f["index"]]["history"] + [{**h, "iteration": h["iteration"] + 1000}
-                                                                 for h in f["history"]]
+            c = kept[f["index"]]  # the coarse run it refines
+            f["index"] = c["index"]
+            f["history"] = c["history"] + [{**h, "iteration": h["iteration"] + 1000} for h in f["history"]]
     wall = time.perf_counter() - t0
     best = min(fine_runs or coarse_runs, key=lambda r: r["loss"])
     sol, y, res, jac, history = best["sol"], best["y"], best["res"], best["jac"], best["history"]
     iterations = sum(int(r["sol"].stats.get("num_steps", 0)) for r in coarse_runs + fine_runs)
     values = values_of(y)
     stderr, corr = standard_errors(jac, res, flat_names(y), values, lambda n: PARAMETER_INFO[base_name(n)].positive,
-                                   method=covariance_method, blocks=int(problem.target.shape[0]),
+                                   method=covariance_method, blocks=problem.num_blocks,
                                    penalty_rows=problem.num_penalty_rows)
     converged = bool(sol.result == optx.RESULTS.successful)
     return FitResult(
@@ -249,8 +251,8 @@ def fit(
         converged=converged,
         message=solve_message(sol),
         iterations=iterations,
-        n_residual_evals=counts["res"] + 1 + n_search,  # + the start and the search evaluations
-        n_jacobian_evals=counts["jac"],
+        n_residual_evals=1 + n_search,  # the start and the search's points (LM evaluates by Jacobians)
+        n_jacobian_evals=iterations,  # one per LM step (with the residuals: forward mode)
         wall_time=wall,
         loss=0.5 * float(np.sum(res**2)),
         start_loss=0.5 * float(np.sum(start_res**2)),
@@ -323,6 +325,8 @@ def fit_clip(
     stderr_method: str = DEFAULT_METHOD,
     starts: int = DEFAULT_STARTS,
     whole_clip: bool = False,
+    glue_profile: int = 0,
+    symmetric: bool = False,
 ):
     """Fit one clip; returns the :class:`~fitting.result.FitResult` (its ``extra`` holds the window,
     the non-sticky comparison, the truth of the demo and the wall time).
@@ -349,6 +353,9 @@ def fit_clip(
         whole_clip: fit every opening and closure of the clip (or of ``window``) at once, with a
             muscle activation a(t) over it (:func:`fitting.clip.fit_whole_clip`); the demo then renders
             the ``speech`` preset (3 s, three openings) and fits it with the ``single`` glue.
+        glue_profile: fit a glue profile along the mouth line with this many coefficients (0: none;
+            :mod:`fitting.profile`), the count of openings in the residual; ``symmetric``: left and
+            right tied. Reported as ``"glue_profile"`` in ``params.json``.
 
     Raises:
         FitError: bad input or a failed fit (one-line message). OutputError: ``out`` is not writable.
@@ -380,6 +387,12 @@ def fit_clip(
         raise FitError(f"--max-steps must be at least 1, got {max_steps}")
     if starts < 1:
         raise FitError(f"--starts must be at least 1, got {starts}")
+    if symmetric and not glue_profile:
+        raise FitError("--symmetric shapes a glue profile: give --glue-profile N too")
+    if glue_profile and whole_clip:
+        raise FitError("--glue-profile with --whole-clip is not supported yet: fit a window (--from/--duration)")
+    if glue_profile and not (2 if not symmetric else 1) <= glue_profile <= 16:
+        raise FitError(f"--glue-profile takes 2 to 16 coefficients (1 to 16 with --symmetric), got {glue_profile}")
     start = dict(start or {})
     jdtype = jnp.dtype(dtype)
     given_truth, truth = truth, None
@@ -439,7 +452,16 @@ def fit_clip(
         return _finish(result, problem, mesh, fps, nonsticky_curves, info, truth, scenario, resolution, target,
                        extra, t0, out, video, progress)
     scene = fit_scene(scenario, mesh, fps=fps, dtype=jdtype, rise=rise, dt_max=dt_max)
-    problem = make_problem(scene, target, names)
+    shape = {}
+    if glue_profile:
+        from .problem import COUNT_WEIGHT
+
+        scene = scene.with_glue_profile(int(glue_profile), symmetric=symmetric)
+        names = tuple(names) + ("glue_profile",) * ("glue_profile" not in names)
+        if "glue_strength" not in names:
+            raise FitError("--glue-profile needs glue_strength among the fitted parameters (the profile's mean)")
+        shape = dict(count_weight=COUNT_WEIGHT)
+    problem = make_problem(scene, target, names, **shape)
     given_onset = "onset" in start
     start = {**start_values(problem), **start}
     if "onset" in problem.names and source is not None and not given_onset:
@@ -448,7 +470,7 @@ def fit_clip(
     origin = simulation_origin(target, start.get("onset", float(scene.muscles.onset)),
                                ORIGIN_MARGIN if "onset" in problem.names else 0.0)
     if origin != 0:
-        problem = make_problem(scene, target, names, origin=origin)
+        problem = make_problem(scene, target, names, origin=origin, **shape)
         _say(progress, f"the simulation starts at rest at {origin:.3f} s (clip time), with the moisture of that time")
     _say(progress, f"fitting {', '.join(problem.names)} on {len(target.t)} frames ({mesh.num_elements} elements, "
          f"{fps:g} fps)")
@@ -458,6 +480,13 @@ def fit_clip(
     if progress:
         print(result.summary())
     info: dict = {"window": list(window) if window is not None else None, "simulation_start": origin}
+    if glue_profile:
+        from .profile import profile_report
+
+        info["glue_profile"] = profile_report(problem, result)
+        g = info["glue_profile"]
+        _say(progress, "glue profile (x: g): " + ", ".join(
+            f"{x:+.1f}: {v:.3g}" for x, v in list(zip(g["x"], g["g"]))[:: max(1, len(g["x"]) // 8)]))
     nonsticky_curves = None
     if nonsticky:
         ns_scene = fit_scene("nonsticky", mesh, fps=fps, dtype=jdtype, rise=rise, dt_max=dt_max)

@@ -18,6 +18,11 @@ parameters, and why:
 Residual vector: for each metric m in (area, width, height), (sim_m(t_k) − video_m(t_k)) · w_m / s_m
 stacked over the T video frames, where s_m is the largest value of the video's curve and w_m a user
 weight (default 1). The simulated curves go through the measurement model (:mod:`fitting.measurement`).
+With a ``count_weight`` κ > 0, T rows κ·(soft count(t_k) − the video's count at t_k) follow (the smooth
+number of openings, :func:`~jaxlips.render.profile.profile_metrics`' ``soft_count``: for a double
+opening, two and then one at the merge, the signal that says where the lips stick; :data:`COUNT_WEIGHT`).
+Then the priors of fitted array parameters, as rows: the activation's roughness and the glue
+profile's roughness and gauge (:func:`~jaxlips.lips.glue_profile.profile_penalty`).
 The simulation keeps one state per video-rate frame of the scene (``scene.fps``); its curves, with the
 closed mouth at the simulation's start prepended, are interpolated linearly to the video's times.
 
@@ -40,6 +45,7 @@ from jaxtyping import Array
 
 from jaxlips.lips.constants import VISIBLE_GAP
 from jaxlips.lips.activation import second_differences
+from jaxlips.lips.glue_profile import PROFILE_SMOOTHNESS, profile_penalty
 from jaxlips.lips.parameters import PARAMETER_INFO, LipParameters, base_name
 from jaxlips.lips.presets import scenario_scene
 from jaxlips.lips.scene import Scene
@@ -64,7 +70,12 @@ __all__ = [
     "fitted_scene",
     "simulated_curves",
     "residuals",
+    "COUNT_WEIGHT",
 ]
+
+#: κ of the count rows when a fit uses them (the glue profile's fits): one opening too many or too few
+#: on a frame weighs as much as a 25 % misfit of one metric there.
+COUNT_WEIGHT = 0.25
 
 #: Muscle activation ramp (s) of the fitted scenes. The presets ramp in 0.25 s, so the lips tear open
 #: within two or three frames and a break only tells the product g·s(M(t)) at one instant; with a
@@ -80,13 +91,14 @@ DEFAULT_START = {"evaporation_rate": 100.0}
 
 
 def fit_scene(scenario: str, mesh, *, fps: float, dtype=jnp.float32, rise: float = OPENING_RISE,
-              dt_max: float | None = None, activation=None, **params) -> Scene:
+              dt_max: float | None = None, activation=None, glue_profile=None, **params) -> Scene:
     """The smooth (differentiable) scene a fit starts from: the ``scenario`` preset on ``mesh`` at
     ``fps`` with the fitting ramp ``rise`` (or the preset's own activation, or ``activation`` rows
-    (times, values)); ``params``: values of :class:`LipParameters` fields
+    (times, values)); ``glue_profile``: (x, g) rows of the glue along the mouth line instead of the
+    preset's; ``params``: values of :class:`LipParameters` fields
     (:meth:`~jaxlips.lips.scene.Scene.with_parameters`)."""
     scene, _ = scenario_scene(scenario, mesh, fps=fps, dtype=dtype, dt_max=dt_max, hard=False, rise=rise,
-                              activation=activation)
+                              activation=activation, glue_profile=glue_profile)
     return scene.with_parameters(**params) if params else scene
 
 
@@ -103,7 +115,8 @@ class FitProblem(eqx.Module):
         work_width: the target's analysis work width (px) for the measurement model; None: compare
             the soft metrics as they are.
         blur: σ (frames) of the coarse stage's smoothing (0: none). smoothness: ω of the activation's
-            roughness rows.
+            roughness rows. count_weight: κ of the count rows (0: none). count: (T,) the target's
+            number of openings per frame. profile_smoothness: ω of the glue profile's roughness rows.
     """
 
     scene: Scene
@@ -116,19 +129,39 @@ class FitProblem(eqx.Module):
     tau: float = eqx.field(static=True, default=1e-4)
     visible_gap: float = eqx.field(static=True, default=VISIBLE_GAP)
     work_width: float | None = eqx.field(static=True, default=None)
-    blur: float = eqx.field(static=True, default=0.0)
+    blur: Array | float = 0.0
     smoothness: float = eqx.field(static=True, default=0.0)
+    count_weight: float = eqx.field(static=True, default=0.0)
+    count: Array | None = None
+    profile_smoothness: float = eqx.field(static=True, default=PROFILE_SMOOTHNESS)
 
     @property
-    def num_penalty_rows(self) -> int:
-        """Rows of the activation's smoothness penalty at the end of the residuals (0 if not fitted)."""
+    def num_activation_rows(self) -> int:
+        """Rows of the activation's smoothness penalty (0 if not fitted)."""
         if "activation" not in self.names or self.smoothness <= 0:
             return 0
         return int(self.scene.muscles.curve.values.shape[0]) - 2
 
     @property
+    def num_profile_rows(self) -> int:
+        """Rows of the glue profile's prior (roughness and gauge; 0 if not fitted)."""
+        if "glue_profile" not in self.names:
+            return 0
+        return int(profile_penalty(self.scene.glue_profile.coefficients).shape[0])
+
+    @property
+    def num_penalty_rows(self) -> int:
+        """Rows of the priors at the end of the residuals (the activation's, then the profile's)."""
+        return self.num_activation_rows + self.num_profile_rows
+
+    @property
+    def num_blocks(self) -> int:
+        """Data blocks of T rows before the priors: the 3 metrics, and the count when weighted."""
+        return int(self.target.shape[0]) + (1 if self.count_weight > 0 else 0)
+
+    @property
     def num_residuals(self) -> int:
-        return int(self.target.size) + self.num_penalty_rows
+        return self.num_blocks * int(self.target.shape[1]) + self.num_penalty_rows
 
 
 def make_problem(
@@ -142,6 +175,8 @@ def make_problem(
     measurement: bool = True,
     origin: float = 0.0,
     smoothness: float = 0.0,
+    count_weight: float = 0.0,
+    profile_smoothness: float = PROFILE_SMOOTHNESS,
 ) -> FitProblem:
     """Set up a fit of ``names`` (fields of :class:`LipParameters`) so that ``scene`` matches ``target``.
 
@@ -149,7 +184,9 @@ def make_problem(
     the clip time (s) where the simulation starts at rest (at most the target's first frame time; it may
     be negative). ``smoothness``: the weight ω of the activation's roughness rows
     ω·(c_{k−1} − 2c_k + c_{k+1}) of its knot values, appended to the residuals when ``"activation"``
-    is fitted (a scene with an activation curve; :func:`residuals`)."""
+    is fitted (a scene with an activation curve; :func:`residuals`). ``count_weight``: κ of the count
+    rows (0: none; :data:`COUNT_WEIGHT`). ``profile_smoothness``: ω of the glue profile's roughness
+    rows when ``"glue_profile"`` is fitted (a scene with a profile: :meth:`Scene.with_glue_profile`)."""
     names = tuple(names)
     unknown = [n for n in names if n not in PARAMETER_INFO]
     if unknown:
@@ -158,8 +195,12 @@ def make_problem(
         raise FitError(f"parameters must be distinct and at least one: {names}")
     if "activation" in names and scene.muscles.curve is None:
         raise FitError("fitting the activation needs a scene with an activation curve (fitting.clip)")
-    if not (math.isfinite(smoothness) and smoothness >= 0):
-        raise FitError(f"smoothness must be a non-negative number, got {smoothness}")
+    if "glue_profile" in names and scene.glue_profile is None:
+        raise FitError("fitting the glue profile needs a scene with one (Scene.with_glue_profile)")
+    for label, v in (("smoothness", smoothness), ("count_weight", count_weight),
+                     ("profile_smoothness", profile_smoothness)):
+        if not (math.isfinite(v) and v >= 0):
+            raise FitError(f"{label} must be a non-negative number, got {v}")
     w = np.asarray(weights, dtype=np.float64)
     if w.shape != (3,) or np.any(w < 0) or not np.any(w > 0):
         raise FitError(f"weights must be 3 non-negative numbers (area, width, height), got {weights}")
@@ -180,6 +221,10 @@ def make_problem(
         visible_gap=float(visible_gap),
         work_width=float(target.work_width) if measurement else None,
         smoothness=float(smoothness),
+        blur=jnp.zeros((), dtype),  # an array: the coarse stage's σ is a value of the same program
+        count_weight=float(count_weight),
+        count=jnp.asarray(target.count, dtype) if count_weight > 0 else None,
+        profile_smoothness=float(profile_smoothness),
     )
 
 
@@ -233,29 +278,32 @@ def fitted_scene(problem: FitProblem, y: LipParameters) -> Scene:
     return problem.scene.with_parameters(y.constrained())
 
 
-def simulated_curves(problem: FitProblem, y: LipParameters) -> tuple[Array, Array]:
+def simulated_curves(problem: FitProblem, y: LipParameters, *, count: bool = False) -> tuple[Array, Array]:
     """Simulate at ``y``: times (F+1,) from the origin and the soft metric curves (3, F+1) (area, width,
-    height)."""
+    height); with ``count`` a fourth row, the smooth count of openings (not through the measurement
+    model: a count is a count)."""
     traj = simulate(fitted_scene(problem, y), n_frames=problem.n_frames, check_finite=False)
+    keys = FITTED_METRICS + (("soft_count",) if count else ())
 
     def metrics(p, d):
         m = profile_metrics(problem.outline, p, d, tau=problem.tau, visible_gap=problem.visible_gap)
-        return jnp.stack([m[k] for k in FITTED_METRICS])
+        return jnp.stack([m[k] for k in keys])
 
-    curves = jax.vmap(metrics)(traj.positions(), traj.damage).T  # (3, F)
+    curves = jax.vmap(metrics)(traj.positions(), traj.damage).T  # (3 or 4, F)
     if problem.work_width is not None:
-        curves = measured(curves, problem.work_width)
-    curves = jnp.concatenate([jnp.zeros((3, 1), curves.dtype), curves], axis=1)
+        curves = curves.at[:3].set(measured(curves[:3], problem.work_width))
+    curves = jnp.concatenate([jnp.zeros((len(keys), 1), curves.dtype), curves], axis=1)
     times = jnp.concatenate([jnp.reshape(traj.origin, (1,)).astype(traj.time.dtype), traj.time])
     return times, curves
 
 
-def blur_matrix(n: int, sigma: float, dtype=jnp.float32) -> Array:
-    """(n, n) row-normalised Gaussian smoothing over frames (σ in frames; rows renormalised at the
-    ends, so a constant stays constant)."""
-    i = np.arange(n)
-    w = np.exp(-0.5 * ((i[:, None] - i[None]) / sigma) ** 2)
-    return jnp.asarray(w / w.sum(1, keepdims=True), dtype)
+def blur_matrix(n: int, sigma, dtype=jnp.float32) -> Array:
+    """(n, n) row-normalised Gaussian smoothing over frames (σ in frames, traceable; rows renormalised at
+    the ends, so a constant stays constant); σ = 0 is the identity."""
+    i = jnp.arange(n, dtype=dtype)
+    s = jnp.maximum(jnp.asarray(sigma, dtype), 1e-3)  # below 1e-3 frames: exactly the identity
+    w = jnp.exp(-0.5 * ((i[:, None] - i[None]) / s) ** 2)
+    return w / jnp.sum(w, axis=1, keepdims=True)
 
 
 def residuals(y: LipParameters, problem: FitProblem) -> Array:
@@ -263,15 +311,20 @@ def residuals(y: LipParameters, problem: FitProblem) -> Array:
     by the activation's ``smoothness`` rows when it is fitted (:attr:`FitProblem.num_penalty_rows`); with
     ``problem.blur`` σ > 0 frames, the simulated and target curves are both smoothed over time first
     (:func:`blur_matrix`: the coarse stage of :func:`fitting.orchestrate.fit`)."""
-    times, curves = simulated_curves(problem, y)
-    sim = jax.vmap(lambda c: jnp.interp(problem.t, times, c))(curves)  # (3, T)
-    diff = sim - problem.target
-    if problem.blur > 0:
-        diff = diff @ blur_matrix(diff.shape[1], problem.blur, diff.dtype).T
+    counted = problem.count_weight > 0
+    times, curves = simulated_curves(problem, y, count=counted)
+    sim = jax.vmap(lambda c: jnp.interp(problem.t, times, c))(curves)  # (3 or 4, T)
+    diff = (sim[:3] - problem.target) * problem.scale[:, None]
+    if counted:
+        diff = jnp.concatenate([diff, (problem.count_weight * (sim[3] - problem.count))[None]])
+    # traced, not static: the coarse stage (σ > 0) and the fine one (σ = 0: the identity) share one
+    # compiled program
+    diff = diff @ blur_matrix(diff.shape[1], problem.blur, diff.dtype).T
     dtype = jax.tree_util.tree_leaves(y)[0].dtype
     # in the unknowns' dtype: a float32 problem stays float32 when x64 is on (optimistix needs one structure)
-    out = (diff * problem.scale[:, None]).reshape(-1).astype(dtype)
-    if problem.num_penalty_rows:
-        rough = problem.smoothness * second_differences(y.activation)
-        out = jnp.concatenate([out, rough.astype(dtype)])
-    return out
+    out = [diff.reshape(-1).astype(dtype)]
+    if problem.num_activation_rows:
+        out.append((problem.smoothness * second_differences(y.activation)).astype(dtype))
+    if problem.num_profile_rows:
+        out.append(profile_penalty(y.glue_profile, problem.profile_smoothness).astype(dtype))
+    return jnp.concatenate(out)

@@ -57,9 +57,12 @@ def synthetic_video(
     rise: float = OPENING_RISE,
     method: str = "threshold",
     activation=None,
+    glue_profile=None,
 ) -> SyntheticVideo:
     """Simulate ``scenario`` with ``truth`` (glue_strength, evaporation_rate, optionally onset and
-    muscle_gain; ``activation``: (times, values) rows of a(t) instead of the preset's), render it (mouth ``mouth_px`` wide) and extract its curves with :mod:`analysis`
+    muscle_gain; ``activation``: (times, values) rows of a(t) instead of the preset's;
+    ``glue_profile``: (x, g) rows of the glue along the mouth line, its mean then ``truth``'s glue
+    strength if given), render it (mouth ``mouth_px`` wide) and extract its curves with :mod:`analysis`
     (box: the rendered mouth's natural box). ``video``: also write the frames as an MP4 there."""
     from analysis import extract
 
@@ -72,7 +75,7 @@ def synthetic_video(
     if "muscle_gain" in truth:
         extra["muscle_gain"] = truth["muscle_gain"]
     scene = fit_scene(scenario, mesh, fps=fps, dtype=dtype, dt_max=dt_max, rise=rise, activation=activation,
-                      **overrides, **extra)
+                      glue_profile=glue_profile, **overrides, **extra)
     # the first video frame is the mouth at rest (t = 0), then one frame per simulated frame
     positions, damage, _ = simulate(scene, duration).with_rest()
     camera = Camera.around_mouth(mesh, mouth_px)

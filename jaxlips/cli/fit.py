@@ -69,6 +69,11 @@ def add_fit_options(p: argparse.ArgumentParser, *, corpus: bool = False) -> None
                    help="fit every opening and closure of the clip (or of --from/--duration) at once: shared glue "
                         "strength and evaporation rate, the muscle activation a(t) a spline over the clip "
                         "(default: the first opening with one activation ramp)")
+    p.add_argument("--glue-profile", type=int, default=0, metavar="N",
+                   help="also fit where the lips stick: a glue profile along the mouth line with N smooth log-space "
+                        "coefficients (2-16), its mean the glue strength, with the count of openings in the fit; "
+                        "params.json holds it as glue_profile x, g, g_stderr (default 0: uniform glue)")
+    p.add_argument("--symmetric", action="store_true", help="--glue-profile: left and right of the mouth tied")
     p.add_argument("--video", action="store_true", help="also render the fitted mouth to DIR/fitted.mp4")
     p.add_argument("--no-nonsticky", action="store_true", help="skip the comparison fit of the non-sticky model")
     p.add_argument("--dtype", choices=("float32", "float64"), default="float32",
@@ -123,6 +128,7 @@ def clip_options(args: argparse.Namespace) -> dict:
         window=window, rise=args.rise, dt_max=args.dt_max, max_steps=args.max_steps, tolerance=args.tolerance,
         search=not args.no_search, nonsticky=not args.no_nonsticky, dtype=args.dtype, video=args.video,
         stderr_method=args.stderr, starts=args.starts, whole_clip=args.whole_clip,
+        glue_profile=args.glue_profile, symmetric=args.symmetric,
     )
 
 

@@ -114,6 +114,9 @@ def run_scenario(
         "muscle_gain": float(scene.muscles.gain),
         "rise": None if sc.activation is not None else float(scene.muscles.rise),
         "activation": None if sc.activation is None else {"t": list(sc.activation[0]), "a": list(sc.activation[1])},
+        "glue_profile": None if overrides.get("glue_profile") is None else
+        {"x": np.ravel(overrides["glue_profile"][0]).tolist(), "g": np.ravel(overrides["glue_profile"][1]).tolist()},
+        "glue_per_element": np.asarray(scene.glue, float).tolist(),
         "wall_time_s": wall,
         "saliva_broken_frame": frame.tolist(),
         "saliva_broken_time": [None if np.isnan(x) else float(x) for x in tb],
@@ -218,6 +221,10 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--activation", default=None, metavar="ACT.csv",
                    help="muscle activation over time: rows t,a (s, >= 0; a header line allowed), linear in "
                         "between, instead of the preset's (the duration defaults to the last row's time)")
+    p.add_argument("--glue-profile", default=None, metavar="PROFILE.csv",
+                   help="glue along the mouth line: rows x,g (x from -1 to 1, corner to corner; g >= 0, "
+                        "dimensionless; a header line allowed), linear in between, instead of the preset's glue "
+                        "(not with --glue-strength; default: the preset's glue)")
     p.add_argument("--dtype", choices=("float32", "float64"), default="float32",
                    help="floating-point precision of the simulation (default float32)")
     p.add_argument(
@@ -258,6 +265,16 @@ def run_simulate(args: argparse.Namespace) -> int:
             activation = read_activation_csv(args.activation)
         except ValueError as exc:
             raise JaxlipsError(str(exc)) from exc
+    glue_profile = None
+    if args.glue_profile is not None:
+        if args.glue_strength is not None:
+            raise JaxlipsError("give --glue-profile or --glue-strength, not both (the profile sets the glue)")
+        from jaxlips.lips.glue_profile import read_glue_profile_csv
+
+        try:
+            glue_profile = read_glue_profile_csv(args.glue_profile)
+        except ValueError as exc:
+            raise JaxlipsError(str(exc)) from exc
     if args.out is not None:  # every output location is checked before the simulation runs
         check_writable(args.out, folder=True)
     for path in (args.video, args.plot, args.overlay):
@@ -283,6 +300,7 @@ def run_simulate(args: argparse.Namespace) -> int:
             lambda_max=args.lambda_max,
             initial_moisture=args.initial_moisture,
             activation=activation,
+            glue_profile=glue_profile,
             **({} if args.rise is None else {"rise": args.rise}),
         )
     except ValueError as exc:

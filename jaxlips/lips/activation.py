@@ -35,6 +35,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
+from jaxlips.io.columns import checked_table, read_columns_csv
+
 __all__ = ["ActivationCurve", "ramp", "bspline_basis", "second_differences", "read_activation_csv"]
 
 KINDS = ("linear", "bspline", "rectified")
@@ -69,16 +71,7 @@ class ActivationCurve(eqx.Module):
     @staticmethod
     def table(times: ArrayLike, values: ArrayLike, dtype=jnp.float32) -> "ActivationCurve":
         """Rows ``t, a``: strictly increasing times (s), finite non-negative activations."""
-        t = np.asarray(times, np.float64).reshape(-1)
-        a = np.asarray(values, np.float64).reshape(-1)
-        if t.shape != a.shape or t.size < 1:
-            raise ValueError(f"activation needs as many times as values (got {t.size} and {a.size}), at least one")
-        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(a))):
-            raise ValueError("activation times and values must be finite")
-        if np.any(np.diff(t) <= 0):
-            raise ValueError("activation times must be strictly increasing")
-        if np.any(a < 0):
-            raise ValueError(f"activation must be >= 0 (got {a.min():g} at t = {t[a.argmin()]:g} s)")
+        t, a = checked_table(times, values, what="activation", names=("times", "values"), x_unit=" s")
         return ActivationCurve(jnp.asarray(t, dtype), jnp.asarray(a, dtype), "linear")
 
     @staticmethod
@@ -129,15 +122,4 @@ def second_differences(values: Float[Array, " K"]) -> Float[Array, " K-2"]:
 def read_activation_csv(path) -> tuple[np.ndarray, np.ndarray]:
     """``t,a`` rows from a CSV file (an optional header line; comments with ``#``) -> (times, values).
     Raises ValueError with the file's name on anything else."""
-    try:
-        rows = np.genfromtxt(path, delimiter=",", comments="#", dtype=np.float64, ndmin=2)
-    except (OSError, ValueError) as e:
-        raise ValueError(f"{path}: cannot read activation rows t,a: {e}") from None
-    if rows.size and np.isnan(rows[0]).all():
-        rows = rows[1:]  # a header line
-    if rows.ndim != 2 or rows.shape[0] < 1 or rows.shape[1] != 2:
-        raise ValueError(f"{path}: expected rows 't,a' (two numbers per line), got shape {rows.shape}")
-    if np.isnan(rows).any():
-        bad = int(np.flatnonzero(np.isnan(rows).any(1))[0])
-        raise ValueError(f"{path}: row {bad + 1} is not two numbers")
-    return rows[:, 0], rows[:, 1]
+    return read_columns_csv(path, ("t", "a"))

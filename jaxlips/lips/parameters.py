@@ -65,6 +65,10 @@ class LipParameters(eqx.Module):
         lambda s: s.muscles.curve.values, unit="", positive=False,
         help="the muscle activation curve's knot values (K,): a fit's are those of a rectified spline, "
              "a(t) = w softplus(spline/w) > 0 (a scene with an activation curve; jaxlips.lips.activation)")
+    glue_profile: ArrayLike | None = parameter(
+        lambda s: s.glue_profile.coefficients, unit="log glue", positive=False,
+        help="the glue profile's coefficients (N,) along the mouth line, in log space: g(x) = glue_strength "
+             "exp(B(x) c) / mean (a scene with a glue profile; jaxlips.lips.glue_profile)")
 
     def names(self) -> tuple[str, ...]:
         """The fields that are set, in declaration order."""
@@ -101,6 +105,11 @@ PARAMETER_INFO: dict[str, ParameterInfo] = {
 }
 
 
+#: what a scene needs to hold an array parameter (for the error when it has none)
+_NEEDS = {"activation": "an activation needs a scene with an activation curve",
+          "glue_profile": "a glue profile needs a scene with one: Scene.with_glue_profile"}
+
+
 def apply_parameters(scene, params: LipParameters):
     """``scene`` with every set field of ``params`` in its place (traceable: jvp/vmap flow through)."""
     out = scene
@@ -108,7 +117,7 @@ def apply_parameters(scene, params: LipParameters):
         where = PARAMETER_INFO[name].where
         old = _where_or_none(out, name)
         if old is None:
-            raise ValueError(f"the scene has no {name} to set (an activation needs a scene with an activation curve)")
+            raise ValueError(f"the scene has no {name} to set ({_NEEDS.get(name, 'not in this scene')})")
         new = jnp.broadcast_to(jnp.asarray(getattr(params, name), old.dtype), jnp.shape(old))
         out = eqx.tree_at(where, out, new)
     return out
@@ -131,7 +140,7 @@ def scene_parameters(scene, names: Iterable[str] | None = None) -> LipParameters
         raise ValueError(f"unknown parameter(s) {', '.join(unknown)}: use {', '.join(PARAMETER_INFO)}")
     missing = [n for n in names if _where_or_none(scene, n) is None]
     if missing:
-        raise ValueError(f"the scene has no {', '.join(missing)} (an activation needs a scene with an activation curve)")
+        raise ValueError(f"the scene has no {', '.join(missing)} ({'; '.join(_NEEDS.get(n, n + ' is not in this scene') for n in missing)})")
     return LipParameters(**{n: PARAMETER_INFO[n].where(scene) for n in names})
 
 

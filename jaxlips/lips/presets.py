@@ -24,6 +24,7 @@ import numpy as np
 
 from jaxlips.lips.activation import ActivationCurve
 from jaxlips.lips.constants import DEFAULT_LAMBDA_MAX, GLUE_STRENGTH, PATCH_GLUE_STRENGTH, PATCH_WIDTH
+from jaxlips.lips.glue_profile import profile_glue
 from jaxlips.lips.mesh import mouth_mesh
 from jaxlips.lips.saliva import glue_pattern
 from jaxlips.lips.scene import Scene, make_scene
@@ -79,6 +80,7 @@ def scenario_scene(
     lambda_max: float | None = None,
     initial_moisture: float | None = None,
     activation=None,
+    glue_profile=None,
     hard: bool = True,
     **scene_kw,
 ) -> tuple[Scene, Scenario]:
@@ -91,6 +93,9 @@ def scenario_scene(
     default temperature (for fitting and gradients).
 
     ``activation``: (times, values) rows of a(t) (s, ≥ 0; linear in between) instead of the preset's.
+    ``glue_profile``: (x, g) rows of the glue along the mouth line (x ∈ [−1, 1] corner to corner, g ≥ 0;
+    linear in between, :func:`~jaxlips.lips.glue_profile.profile_glue`) instead of the preset's glue;
+    ``glue_strength`` then becomes the profile's mean.
 
     Returns (scene, scenario) where ``scenario`` has the overrides applied.
     """
@@ -118,6 +123,11 @@ def scenario_scene(
                                patch_width=sc.patch_width)
     else:
         pattern = glue_pattern(mesh, "uniform")
+    if glue_profile is not None:
+        if broken:
+            raise ValueError(f"a glue profile needs a sticky scenario; {sc.name!r} has no glue")
+        strength, pattern = profile_glue(mesh, *glue_profile)
+        sc = replace(sc, glue_strength=strength)
     curve = None
     if sc.activation is not None:
         curve = ActivationCurve.table(*sc.activation, dtype=scene_kw.get("dtype", jnp.float32))

@@ -69,6 +69,7 @@ from jaxlips.lips.mesh import SALIVA, LipMesh, mouth_mesh
 from jaxlips.lips.moisture import Moisture
 from jaxlips.lips.muscles import DEFAULT_MUSCLE_GAIN, DEFAULT_ONSET, DEFAULT_RISE, MuscleSet, default_muscles
 from jaxlips.lips.parameters import PARAMETER_INFO, LipParameters, apply_parameters, scene_parameters
+from jaxlips.lips.glue_profile import GlueProfile
 from jaxlips.lips.saliva import glue_pattern as make_glue_pattern
 from jaxlips.lips.slit_inertia import SlitInertia, make_slit_inertia
 from jaxlips.lips.timestep import FORMULATIONS, default_time_step, frame_time_step, materials, tissue_time_step
@@ -96,6 +97,8 @@ class Scene(eqx.Module):
         corners: (2, 3), mouth_width: natural mouth width (m).
         fps, steps_per_frame: video rate and steps per frame (dt = model.dt).
         hard: zero-temperature (hard switch) damage and exact moisture clamp.
+        glue_profile: a fitted glue profile (:class:`~jaxlips.lips.glue_profile.GlueProfile`) that
+            replaces the glue pattern, or None.
         inertia: the slit row's added relative inertia (:mod:`jaxlips.lips.slit_inertia`), None for the
             reference formulation. contact: lip–lip contact and the re-forming of broken saliva
             (:mod:`jaxlips.lips.contact`). formulation: ``"scaled"`` or ``"reference"`` (:data:`FORMULATIONS`).
@@ -125,6 +128,7 @@ class Scene(eqx.Module):
     steps_per_frame: int = eqx.field(static=True)
     hard: bool = eqx.field(static=True, default=False)
     formulation: str = eqx.field(static=True, default="scaled")
+    glue_profile: GlueProfile | None = None
 
     @property
     def dt(self) -> float:
@@ -136,8 +140,17 @@ class Scene(eqx.Module):
 
     @property
     def glue(self) -> Array:
-        """(S,) the glue field g per saliva element: ``glue_strength · glue_pattern``."""
+        """(S,) the glue field g per saliva element: ``glue_strength · glue_pattern``, or with a
+        fitted :attr:`glue_profile` ``glue_strength · profile.relative()`` (mean 1 over the glued part)."""
+        if self.glue_profile is not None:
+            return self.glue_strength * self.glue_profile.relative()
         return self.glue_strength * self.glue_pattern
+
+    def with_glue_profile(self, n: int, *, symmetric: bool = False) -> "Scene":
+        """The scene with a flat fitted glue profile of ``n`` coefficients on its glued elements
+        (:class:`~jaxlips.lips.glue_profile.GlueProfile`; the glue is unchanged until they move)."""
+        profile = GlueProfile.flat(self.mesh, n, glued=self.glue_pattern, symmetric=symmetric, dtype=self.dtype)
+        return dataclasses.replace(self, glue_profile=profile)
 
     def with_parameters(self, params: LipParameters | None = None, **values) -> "Scene":
         """The scene with new parameter values: a :class:`~jaxlips.lips.parameters.LipParameters`

@@ -21,7 +21,12 @@ of an opening are C¹ in the state: the openings the metrics sum over are the ru
 non-zero weight, and the largest (by area) is chosen with a hard argmax (a legitimate jump only
 where two openings merge or tie). The number of openings is read off the state as a camera would
 see it: runs of samples with ``h > h_vis`` and a broken strand (intact < ½); it is not
-differentiated.
+differentiated. Its smooth twin ``soft_count`` (for a fit's residual, where the number of openings
+carries the signal: two, then one at a merge) is the total rise of the open weight along the mouth
+line, ½ Σ |Δ open| over the samples padded with a closed one at each corner, with the smooth
+|Δ| ≈ √(Δ² + ε²) − ε (:data:`COUNT_EPSILON`): an opening whose weight rises to 1 and falls back counts
+1, a bridge that is only partly closed counts the part of the rise after it, and the count is C¹ in
+the state wherever the open weight is (tests/render/test_render.py checks its JVP).
 
 Every metric is normalised by the natural mouth width W (corner to corner at rest): area by W².
 """
@@ -35,10 +40,13 @@ from jaxtyping import Array, ArrayLike, Float
 from jaxlips.lips.constants import VISIBLE_GAP
 from jaxlips.render.outline import MouthOutline, segments
 
-__all__ = ["PROFILE_METRICS", "profile_metrics", "smootherstep"]
+__all__ = ["PROFILE_METRICS", "COUNT_EPSILON", "profile_metrics", "smootherstep"]
 
 #: The names :func:`profile_metrics` returns, per frame.
-PROFILE_METRICS = ("count", "area", "width", "height", "total_area", "total_width")
+PROFILE_METRICS = ("count", "area", "width", "height", "total_area", "total_width", "soft_count")
+#: ε of the smooth count's |Δ| ≈ √(Δ² + ε²) − ε (open-weight units): a rise of the weight spread over
+#: k samples counts at most k·ε short of 1; flat stretches count exactly 0
+COUNT_EPSILON = 1e-3
 
 
 
@@ -63,7 +71,8 @@ def profile_metrics(
 
     Returns:
         dict of scalars: ``count`` (openings, from the state), ``area``/``width``/``height`` of the
-        largest opening, ``total_area``, ``total_width``; lengths over W, areas over W².
+        largest opening, ``total_area``, ``total_width``, ``soft_count`` (the smooth count); lengths
+        over W, areas over W².
     """
     positions = jnp.asarray(positions)
     damage = None if damage is None else jnp.asarray(damage, positions.dtype)
@@ -89,6 +98,8 @@ def profile_metrics(
     best = jnp.argmax(run_area)
     in_best = (run == best) & any_open
     height = _smooth_max(jnp.where(in_best, gap * open_soft, 0.0), 0.1 * tau)
+    rise = jnp.diff(jnp.pad(open_soft, 1))
+    soft_count = 0.5 * jnp.sum(jnp.sqrt(rise**2 + COUNT_EPSILON**2) - COUNT_EPSILON)
     w = outline.mouth_width
     return {
         "count": count.astype(positions.dtype),
@@ -97,6 +108,7 @@ def profile_metrics(
         "height": height / w,
         "total_area": jnp.sum(area_seg) / w**2,
         "total_width": jnp.sum(width_seg) / w,
+        "soft_count": soft_count,
     }
 
 

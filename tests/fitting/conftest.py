@@ -34,7 +34,8 @@ def _recover(glue: float, evaporation: float) -> None:
         assert abs(rel) <= 0.05, (name, rel, result.summary())
         assert np.isfinite(result.stderr[name]) and result.stderr[name] > 0
     ends = result.extra["lm_starts"]
-    assert len(ends) == 3 and result.extra["coarse_stage_blur_frames"] == 2.0  # 3 coarse runs, 3 fine ones
+    # 3 coarse runs; the fine stage from those within FINE_STAGE_RATIO of the best coarse loss
+    assert len(ends) == 3 and result.extra["coarse_stage_blur_frames"] == 2.0
     assert result.n_jacobian_evals == result.iterations  # one per LM step, none after
 
 

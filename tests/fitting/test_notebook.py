@@ -37,6 +37,11 @@ def test_fit_real_video_notebook(shared, tmp_path, monkeypatch):
     monkeypatch.setenv("JAXLIPS_NOTEBOOK_RESULTS", str(results))
     monkeypatch.setenv("JAXLIPS_NOTEBOOK_OUT", str(tmp_path / "out"))
     nb = nbformat.read(NOTEBOOK, as_version=4)
+    # the test's own parameters, appended to the notebook's parameter cell: a looser tolerance on the
+    # fitted log values (3 %, still well below this clip's standard errors of tens of per cent) for
+    # time (measured: 169 s for the notebook against 209 s at the notebook's 1e-2, loss 0.210 vs 0.205)
+    assert "TOLERANCE =" in nb.cells[1].source
+    nb.cells[1].source += "\nTOLERANCE = 3e-2  # set by tests/fitting/test_notebook.py"
     client = nbclient.NotebookClient(
         nb, timeout=CELL_TIMEOUT_S, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}
     )

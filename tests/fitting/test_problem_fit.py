@@ -87,9 +87,9 @@ def test_batched_tangents_give_the_columns_of_single_jvps(problem, mesh):
     a = np.asarray(jax.jit(jacobian)(problem, y))
     assert a.shape == (problem.num_residuals, 2)
     flat, unravel = ravel_pytree(y)
+    column = jax.jit(lambda v: jax.jvp(lambda f: residuals(unravel(f), problem), (flat,), (v,))[1])  # one compile
     for j in range(2):
-        e = jnp.zeros_like(flat).at[j].set(1.0)
-        col = jax.jit(lambda v: jax.jvp(lambda f: residuals(unravel(f), problem), (flat,), (v,))[1])(e)
+        col = column(jnp.zeros_like(flat).at[j].set(1.0))
         np.testing.assert_allclose(a[:, j], np.asarray(col), rtol=1e-9, atol=1e-12 * np.abs(a).max())
     # one parameter: a plain JVP (no batch of one), the same column
     single = _made_up_problem(mesh, ("muscle_gain",))

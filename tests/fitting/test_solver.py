@@ -16,8 +16,9 @@ def test_optimistix_is_a_checked_version():
     assert optx.__version__ in CHECKED_OPTIMISTIX, (
         f"optimistix {optx.__version__} is not one of the versions fitting/solver.py was checked against "
         f"{CHECKED_OPTIMISTIX}: re-check the state fields LevenbergMarquardt.terminate reads (y_eval, "
-        "num_accepted_steps, num_steps_since_acceptance of the Gauss-Newton state; and f_info, "
-        "num_steps_since_acceptance of the final state in final_residuals_and_jacobian and solve_message), "
+        "num_accepted_steps, num_steps_since_acceptance of the Gauss-Newton state; f_info, "
+        "search_state.step_size and num_steps_since_acceptance in least_squares, final_residuals_and_jacobian "
+        "and solve_message; the init/step/terminate loop of least_squares against optimistix's _iterate), "
         "then add the version to CHECKED_OPTIMISTIX"
     )
 
@@ -80,3 +81,36 @@ def test_levenberg_marquardt_does_not_stop_at_a_good_start():
     assert int(plain.stats["num_steps"]) == 1 and np.allclose(values(plain.value), values(start))  # the trap
     assert ours.result == optx.RESULTS.successful and int(ours.stats["num_steps"]) > 1
     np.testing.assert_allclose(values(ours.value), values(truth), atol=2e-3)
+
+
+def test_the_python_stepped_solve_takes_optimistix_s_steps():
+    """fitting.solver.least_squares steps the same solver from Python (no host callbacks, so its
+    compiled step is cached): the same iterates, the same number of steps and result as
+    optimistix.least_squares' compiled loop, on a curved problem and on the noise-floor one; one
+    report per step, the loss that of the last accepted point (never rising)."""
+    from fitting.solver import least_squares
+
+    t = jnp.linspace(0.0, 1.0, 40)
+
+    def curved(th, args):
+        return jnp.exp(-th[0] * t) * th[1] - args * jnp.exp(-2.0 * t)
+
+    c = jnp.array([1.0, -2.0, 0.5])
+
+    def noisy(th, args):
+        noise = jax.lax.stop_gradient(jnp.sin(1e7 * th) * jnp.cos(3e7 * th[::-1]))
+        return jnp.concatenate([th - c, 0.1 * noise])
+
+    for fn, y0, args in ((curved, jnp.array([0.5, 0.5]), 1.5), (noisy, jnp.zeros(3), None)):
+        solver = LevenbergMarquardt(rtol=1e-4, atol=1e-4, norm=termination_norm)
+        ref = optx.least_squares(fn, solver, y0, args, options=dict(jac="fwd"), max_steps=25, throw=False)
+        steps = []
+        ours = least_squares(fn, solver, y0, args, max_steps=25, on_step=steps.append)
+        assert ours.result == ref.result
+        assert int(ours.stats["num_steps"]) == int(ref.stats["num_steps"]) == len(steps)
+        np.testing.assert_allclose(np.asarray(ours.value), np.asarray(ref.value), rtol=1e-12, atol=1e-12)
+        losses = [s["loss"] for s in steps]
+        assert all(b <= a + 1e-15 for a, b in zip(losses, losses[1:])), losses
+    # out of steps: reported as such
+    short = least_squares(curved, LevenbergMarquardt(rtol=1e-12, atol=1e-12), jnp.array([0.5, 0.5]), 1.5, max_steps=2)
+    assert short.result == optx.RESULTS.nonlinear_max_steps_reached and int(short.stats["num_steps"]) == 2

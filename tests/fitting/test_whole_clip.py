@@ -113,9 +113,9 @@ def test_fit_command_whole_clip_writes_openings_and_panels(tmp_path):
     from analysis.curves import Curves, write_csv
     from jaxlips.cli import main
 
-    t = np.arange(72) / 60.0
-    lift = (np.clip(np.minimum((t - 0.15) / 0.1, (0.5 - t) / 0.1), 0, 1)
-            + np.clip(np.minimum((t - 0.7) / 0.1, (1.05 - t) / 0.1), 0, 1))
+    t = np.arange(48) / 60.0  # 0.8 s, two openings (a short clip: the command's files, not a fit)
+    lift = (np.clip(np.minimum((t - 0.1) / 0.08, (0.33 - t) / 0.08), 0, 1)
+            + np.clip(np.minimum((t - 0.45) / 0.08, (0.72 - t) / 0.08), 0, 1))
     height = 0.2 * lift
     count = (height > 0.01).astype(int)
     curves = Curves(frame=np.arange(len(t)), t=t, count=count, area=0.05 * height, width=3 * height, height=height,

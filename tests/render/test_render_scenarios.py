@@ -261,6 +261,34 @@ def test_metric_jvp_wrt_positions_on_a_simulated_frame(outline, runs, metric):
     assert abs(float(tangent) - float(fd)) <= 1e-4 * abs(float(fd)), (tangent, fd)
 
 
+def test_soft_count_follows_the_count_of_openings(outline, runs):
+    """The smooth count (the fit's count rows) against the camera's count on every frame of the three
+    presets: 0, 1 and the double's two openings (measured: within 0.02)."""
+    for name in ("nonsticky", "single", "double"):
+        pm = soft_curves(outline, *runs[name])
+        np.testing.assert_allclose(pm["soft_count"], pm["count"], atol=0.03, err_msg=name)
+    assert (soft_curves(outline, *runs["double"])["count"] == 2).any()
+
+
+def test_soft_count_jvp_wrt_positions_as_two_openings_appear(outline, runs):
+    """d soft_count / d positions where the double's two openings appear: the lips moved from rest
+    towards the frame with two openings by a fraction s, with s where the count is between 0 and 2
+    (the gaps on the open weight's ramp), against central differences (float64)."""
+    pos, dam = runs["double"]
+    frame = int(np.flatnonzero(soft_curves(outline, pos, dam)["count"] == 2)[0])
+    rest, x1, d = jnp.asarray(pos[0]), jnp.asarray(pos[frame]), jnp.asarray(dam[frame])
+    f = lambda s: profile_metrics(outline, rest + s * (x1 - rest), d)["soft_count"]  # noqa: E731
+    grid = np.linspace(0.0, 1.0, 201)
+    counts = np.asarray(jax.vmap(f)(jnp.asarray(grid)))
+    assert counts[0] == 0 and counts[-1] == pytest.approx(2.0, abs=0.03), counts
+    s0 = float(grid[np.argmin(np.abs(counts - 1.0))])  # half-way: rising
+    _, tangent = jax.jvp(f, (s0,), (1.0,))
+    h = 1e-6
+    fd = (f(s0 + h) - f(s0 - h)) / (2 * h)
+    assert float(fd) > 1.0, (s0, fd)  # the count rises with the opening
+    assert abs(float(tangent) - float(fd)) <= 1e-4 * abs(float(fd)), (tangent, fd)
+
+
 @pytest.fixture(scope="module")
 def smooth_single(mesh):
     base, _ = scenario_scene("single", mesh, evaporation_rate=100.0, hard=False, dtype=jnp.float64)
