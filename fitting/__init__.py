@@ -18,7 +18,8 @@ problem, :func:`fit_clip` of a clip end to end), :mod:`~fitting.corpus` (:func:`
 on Dask), :mod:`~fitting.result`, :mod:`~fitting.synthetic` (a rendered mouth with known
 parameters) and :mod:`~fitting.plots`. The unknowns are a
 :class:`jaxlips.LipParameters` pytree; every parameter keeps its name from the command line to the
-residual.
+residual. :mod:`~fitting.clip` fits a whole clip (an activation over time); :mod:`~fitting.profile`
+reports a fitted glue profile along the mouth line.
 """
 
 from jaxlips.lazy_exports import lazy_exports
@@ -45,6 +46,7 @@ _LAZY = {
     "Target": "target",
     "soft_curves": "measurement",
     "synthetic_video": "synthetic",
+    "profile_report": "profile",
 }
 
 

@@ -53,6 +53,8 @@ _LAZY = {
     "Scenario": "lips.presets",
     "SCENARIOS": "lips.presets",
     "scenario_scene": "lips.presets",
+    "GlueProfile": "lips.glue_profile",
+    "profile_glue": "lips.glue_profile",
     "stable_time_step": "lips.timestep",
     "frame_time_step": "lips.timestep",
     # simulate
