@@ -45,7 +45,7 @@ from jaxtyping import Array
 
 from jaxlips.lips.constants import VISIBLE_GAP
 from jaxlips.lips.activation import second_differences
-from jaxlips.lips.glue_profile import PROFILE_SMOOTHNESS, profile_penalty
+from jaxlips.lips.glue_profile import PROFILE_SMOOTHNESS, profile_penalty, profile_penalty_rows
 from jaxlips.lips.parameters import PARAMETER_INFO, LipParameters, base_name
 from jaxlips.lips.presets import scenario_scene
 from jaxlips.lips.scene import Scene
@@ -147,7 +147,7 @@ class FitProblem(eqx.Module):
         """Rows of the glue profile's prior (roughness and gauge; 0 if not fitted)."""
         if "glue_profile" not in self.names:
             return 0
-        return int(profile_penalty(self.scene.glue_profile.coefficients).shape[0])
+        return profile_penalty_rows(int(self.scene.glue_profile.coefficients.shape[0]))
 
     @property
     def num_penalty_rows(self) -> int:

@@ -34,8 +34,8 @@ from jaxtyping import Array, ArrayLike, Float
 from jaxlips.io.columns import checked_table, read_columns_csv
 from jaxlips.lips.activation import bspline_basis, second_differences
 
-__all__ = ["GlueProfile", "profile_basis", "profile_glue", "profile_penalty", "read_glue_profile_csv",
-           "PROFILE_SMOOTHNESS", "PROFILE_GRID"]
+__all__ = ["GlueProfile", "profile_basis", "profile_glue", "profile_penalty", "profile_penalty_rows",
+           "read_glue_profile_csv", "PROFILE_SMOOTHNESS", "PROFILE_GRID"]
 
 #: ω of the profile's roughness rows ω·(c_{k−1} − 2c_k + c_{k+1}) in a fit (log-glue units per row):
 #: a Δ²c of 0.1 (a bump of ~10 % over two spacings) costs as much as a 0.5 % misfit of one metric on
@@ -109,6 +109,11 @@ class GlueProfile(eqx.Module):
         if basis is None:
             return e / mean
         return jnp.exp(jnp.asarray(basis, self.coefficients.dtype) @ self.coefficients) / mean
+
+
+def profile_penalty_rows(n: int) -> int:
+    """How many rows :func:`profile_penalty` gives for n coefficients."""
+    return (n - 2 if n >= 3 else 0) + 1
 
 
 def profile_penalty(coefficients: Float[Array, " N"], smoothness: float = PROFILE_SMOOTHNESS) -> Array:

@@ -148,7 +148,9 @@ class Scene(eqx.Module):
 
     def with_glue_profile(self, n: int, *, symmetric: bool = False) -> "Scene":
         """The scene with a flat fitted glue profile of ``n`` coefficients on its glued elements
-        (:class:`~jaxlips.lips.glue_profile.GlueProfile`; the glue is unchanged until they move)."""
+        (:class:`~jaxlips.lips.glue_profile.GlueProfile`): the glue strength uniform over the elements
+        whose pattern is not 0. A uniform pattern (``single``) is unchanged until the coefficients move;
+        a non-uniform one (``double``'s central patch) is replaced by the flat profile."""
         profile = GlueProfile.flat(self.mesh, n, glued=self.glue_pattern, symmetric=symmetric, dtype=self.dtype)
         return dataclasses.replace(self, glue_profile=profile)
 

@@ -9,7 +9,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxlips.lips.glue_profile import GlueProfile, profile_basis, profile_glue, profile_penalty, read_glue_profile_csv
+from jaxlips.lips.glue_profile import (GlueProfile, profile_basis, profile_glue, profile_penalty, profile_penalty_rows,
+                                       read_glue_profile_csv)
 from jaxlips.lips.mesh import mouth_mesh
 from jaxlips.lips.presets import scenario_scene
 
@@ -56,6 +57,8 @@ def test_profile_penalty_rows():
     c = jnp.asarray([0.0, 1.0, 2.0, 3.0])
     np.testing.assert_allclose(np.asarray(profile_penalty(c, 0.5)), [0, 0, 1.5])  # a line is smooth; its mean
     np.testing.assert_allclose(np.asarray(profile_penalty(jnp.asarray([1.0, -1.0, 1.0]), 0.5)), [2.0, 1 / 3])
+    for n in (2, 3, 6):
+        assert profile_penalty(jnp.zeros(n)).shape == (profile_penalty_rows(n),)
 
 
 def test_a_tabulated_profile_sets_the_glue(mesh):
