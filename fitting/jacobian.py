@@ -47,19 +47,28 @@ def jacobian(problem: FitProblem, y: LipParameters) -> Array:
 
 
 @jax.custom_jvp
-def _fit_residuals(y, problem):
-    return residuals(y, problem)
+def _fit_residuals(y, args):
+    return residuals(y, args[0])
 
 
 @_fit_residuals.defjvp
 def _fit_residuals_jvp(primals, tangents):
-    y, problem = primals
-    ys, jac = residuals_and_jacobian(problem, y)
+    y, (problem, with_jacobian, known) = primals
+    num = ravel_pytree(y)[0].shape[0]
+
+    def without():  # a trial step's: the residuals given, no derivative (discarded if the trial is rejected)
+        return known, jnp.zeros((known.shape[0], num), known.dtype)
+
+    ys, jac = jax.lax.cond(with_jacobian, lambda: residuals_and_jacobian(problem, y), without)
     return ys, jac @ ravel_pytree(tangents[0])[0]
 
 
-def residual_function() -> Callable[[LipParameters, FitProblem], Array]:
-    """``fn(y, problem) -> residuals`` for optimistix, with the streaming forward-mode Jacobian. Only
-    the unknowns are differentiated. One function for every fit (no closures, no host callbacks), so
-    that the compiled solver step is reused and can be cached (:mod:`fitting.solver`)."""
+def residual_function() -> Callable[[LipParameters, tuple[FitProblem, Array, Array]], Array]:
+    """``fn(y, (problem, with_jacobian, known)) -> residuals`` for :func:`fitting.solver.least_squares`
+    with ``residuals=``: the streaming forward-mode Jacobian when ``with_jacobian`` (a traced bool) is
+    True; when False, the residuals ``known`` (computed at ``y`` by the fit's residual program) and no
+    derivative, so that a trial step simulates nothing of its own and its program compiles no second
+    simulation. Only the unknowns are differentiated. One function for every fit (no closures, no
+    host callbacks), so that the compiled solver step is reused and can be cached
+    (:mod:`fitting.solver`)."""
     return _fit_residuals

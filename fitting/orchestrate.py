@@ -76,11 +76,19 @@ def _print_progress(entry: dict) -> None:
 
 
 def _lm_runs(problem, candidates, solver, max_steps, n_search, progress, history_of, on_step,
-             label: str = "loss") -> list[dict]:
+             label: str = "loss", give_up_ratio: float | None = None) -> list[dict]:
     """Levenberg–Marquardt from each (unknowns, loss) candidate; the runs that stayed finite, each with
-    its solution, end, residuals, Jacobian there, loss and its iterations' history."""
+    its solution, end, residuals, Jacobian there, loss and its iterations' history.
+
+    ``give_up_ratio``: a run is abandoned after a rejected step (its trust region shrinking: near a
+    minimum) whose loss is still above this factor times the lowest end of the runs before it."""
     runs = []
     for k, (y_start, start_loss) in enumerate(candidates):
+        best = min((r["loss"] for r in runs), default=math.inf)
+
+        def give_up(entry, bound=(give_up_ratio or math.inf) * best):
+            return not entry["accepted"] and entry["loss"] > bound
+
         history = history_of.new()
         if n_search:
             history.append({"iteration": -1, "loss": start_loss, "step_size": float("nan"), **values_of(y_start)})
@@ -90,7 +98,11 @@ def _lm_runs(problem, candidates, solver, max_steps, n_search, progress, history
             pars = _brief(values_of(y_start))
             print(f"  Levenberg-Marquardt from start {k + 1}/{len(candidates)} ({label} {start_loss:.6e}): {pars}",
                   file=sys.stderr, flush=True)
-        sol = least_squares(residual_function(), solver, y_start, problem, max_steps=max_steps, on_step=on_step)
+        sol = least_squares(residual_function(), solver, y_start, problem, max_steps=max_steps, on_step=on_step,
+                            residuals=_residuals, give_up=give_up if give_up_ratio and runs else None)
+        if sol.stats["abandoned"] and progress is True:
+            print(f"  (given up: loss above {give_up_ratio:g}x the best end so far after a rejected step)",
+                  file=sys.stderr, flush=True)
         y = sol.value
         if not all(np.all(np.isfinite(np.asarray(v))) for v in jax.tree_util.tree_leaves(y)):
             if len(candidates) == 1:
@@ -108,9 +120,15 @@ def _lm_runs(problem, candidates, solver, max_steps, n_search, progress, history
     return runs
 
 
+_residuals = jax.jit(residuals)  # the residuals alone: the start, the search and LM's trial points
+
+
 #: The fine stage refines only the coarse ends whose loss is within this factor of the best coarse end:
 #: an end 10x worse sits in another basin (on the weak-glue recovery clip, (0.05, 160 /s), the end at
-#: 28x the best refined to 46x the winner's loss in 6 steps, a fifth of the fit's steps).
+#: 28x the best refined to 46x the winner's loss in 6 steps, a fifth of the fit's steps). For the same
+#: reason a coarse run is given up once, after a rejected step, its loss is above this factor times an
+#: end found before it: it would not be refined (on the (0.12, 60 /s) recovery clip the second and third
+#: runs spent 6 and 9 of their 12 and 16 steps at 18x and 75x the first run's end).
 FINE_STAGE_RATIO = 10.0
 
 
@@ -192,7 +210,7 @@ def fit(
 
     solver = LevenbergMarquardt(rtol=rtol, atol=atol, norm=termination_norm)
     t0 = time.perf_counter()
-    start_res = np.asarray(jax.jit(residuals)(y0, problem))
+    start_res = np.asarray(_residuals(y0, problem))
     if not np.all(np.isfinite(start_res)):
         raise FitError("the simulation at the start values produced NaN/inf; choose other start values")
     coarse = (dataclasses.replace(problem, blur=jnp.asarray(blur, problem.scene.dtype)) if search and blur > 0
@@ -200,7 +218,7 @@ def fit(
     if coarse is problem:
         known = 0.5 * float(np.sum(start_res.astype(np.float64) ** 2))  # θ0 ran already: not again
     else:
-        known = 0.5 * float(np.sum(np.asarray(jax.jit(residuals)(y0, coarse), np.float64) ** 2))
+        known = 0.5 * float(np.sum(np.asarray(_residuals(y0, coarse), np.float64) ** 2))
     candidates, n_search = [(y0, known)], 0
     if search:
         def search_progress(i, n, loss):
@@ -217,7 +235,8 @@ def fit(
     if coarse is not problem and progress is True:
         print(f"  coarse stage: the curves smoothed over {blur:g} frames (the loss's small local minima "
               "smoothed away)", file=sys.stderr, flush=True)
-    coarse_runs = _lm_runs(coarse, candidates, solver, max_steps, n_search, progress, history_of, on_step)
+    coarse_runs = _lm_runs(coarse, candidates, solver, max_steps, n_search, progress, history_of, on_step,
+                           give_up_ratio=FINE_STAGE_RATIO if coarse is not problem else None)
     fine_runs = []
     if coarse is not problem:  # the fine stage: the curves as they are, from every coarse end
         if progress is True:
@@ -236,7 +255,9 @@ def fit(
     wall = time.perf_counter() - t0
     best = min(fine_runs or coarse_runs, key=lambda r: r["loss"])
     sol, y, res, jac, history = best["sol"], best["y"], best["res"], best["jac"], best["history"]
-    iterations = sum(int(r["sol"].stats.get("num_steps", 0)) for r in coarse_runs + fine_runs)
+    iterations = sum(int(r["sol"].stats["num_steps"]) for r in coarse_runs + fine_runs)
+    n_jacobians = sum(int(r["sol"].stats["num_jacobians"]) for r in coarse_runs + fine_runs)
+    n_trials = sum(int(r["sol"].stats["num_trials"]) for r in coarse_runs + fine_runs)
     values = values_of(y)
     stderr, corr = standard_errors(jac, res, flat_names(y), values, lambda n: PARAMETER_INFO[base_name(n)].positive,
                                    method=covariance_method, blocks=problem.num_blocks,
@@ -251,8 +272,8 @@ def fit(
         converged=converged,
         message=solve_message(sol),
         iterations=iterations,
-        n_residual_evals=1 + n_search,  # the start and the search's points (LM evaluates by Jacobians)
-        n_jacobian_evals=iterations,  # one per LM step (with the residuals: forward mode)
+        n_residual_evals=1 + n_search + n_trials,  # the start, the search's points, LM's trials without Jacobian
+        n_jacobian_evals=n_jacobians,  # LM steps that linearised (with the residuals: forward mode)
         wall_time=wall,
         loss=0.5 * float(np.sum(res**2)),
         start_loss=0.5 * float(np.sum(start_res**2)),
@@ -265,7 +286,9 @@ def fit(
         stderr_method=covariance_method,
         history=history,
         extra=({"lm_starts": [{"start": r["start"], "values": values_of(r["y"]), "loss": r["loss"],
-                               "converged": bool(r["sol"].result == optx.RESULTS.successful)} for r in coarse_runs]}
+                               "converged": bool(r["sol"].result == optx.RESULTS.successful)
+                                            and not r["sol"].stats["abandoned"],
+                               "abandoned": bool(r["sol"].stats["abandoned"])} for r in coarse_runs]}
                if len(coarse_runs) > 1 else {})
         | ({"coarse_stage_blur_frames": float(blur)} if coarse is not problem else {}),
     )

@@ -17,6 +17,21 @@ from Python, one compiled step (``solver.step`` and ``solver.terminate``, the sa
 optimistix's loop calls) serves every iteration and every fit of the same problem structure, in this
 process and, through JAX's persistent cache, in the next; the progress and the counts come from the
 state between steps.
+
+Two savings the compiled loop cannot make, both decided between steps:
+
+* **No Jacobian for a rejected step** (``lazy_jacobian``). A step evaluates the residuals at the
+  trial point and linearises there; whether the trial is accepted depends on the residuals only
+  (the trust region's ratio of actual to predicted reduction, the prediction from the last accepted
+  point's Jacobian), and a rejected step keeps the old Jacobian. After a rejection the next trial is
+  often rejected too (the trust region shrinking near a minimum), so there the trial point's
+  residuals are computed first by a residuals-only program (one simulation instead of one with P
+  tangents), and the step runs on them with the Jacobian switched off; if that trial is accepted after
+  all, the step is run again with it. The same compiled step serves both (the switch is a traced
+  flag, the residuals an argument: no second simulation compiled into it), the same decisions.
+* **Giving up a hopeless run** (``give_up``): a caller's test after each step, e.g. a run whose
+  loss, after a rejected step, is still many times that of an end already found
+  (:func:`fitting.orchestrate.fit`).
 """
 
 from __future__ import annotations
@@ -111,29 +126,61 @@ def _step(solver, fn, y, args, state):
 
 
 def least_squares(fn: Callable, solver: optx.AbstractLeastSquaresSolver, y0, args=None, *, max_steps: int,
-                  on_step: Callable[[dict], None] | None = None) -> optx.Solution:
+                  on_step: Callable[[dict], None] | None = None, residuals: Callable | None = None,
+                  give_up: Callable[[dict], bool] | None = None) -> optx.Solution:
     """``optimistix.least_squares(fn, solver, y0, args, options={"jac": "fwd"}, max_steps=…,
     throw=False)``, stepped from Python (see the module doc): the same iterates and result.
 
     ``fn``: a function of module level (or any object whose identity stays the same across fits, so
     that its compiled step is reused). ``on_step(entry)`` after each step: ``iteration``, ``loss``
     (½Σr² at the last accepted point), ``step_size`` (the trust region's), ``accepted`` and ``y``
-    (the last accepted point). Returns an :class:`optimistix.Solution` with ``stats["num_steps"]``.
+    (the last accepted point).
+
+    ``residuals(y, args)``: the residuals alone (a compiled function); with it ``fn`` is called as
+    ``fn(y, (args, with_jacobian, known))``, ``with_jacobian`` a traced bool: when False, ``fn`` must
+    return ``known`` (the residuals at ``y``) and may give any derivative (a trial after a rejected
+    step, see the module doc). ``give_up(entry)``: stop after this step when it returns True (the
+    result stays ``successful``; ``stats["abandoned"]`` says so).
+
+    Returns an :class:`optimistix.Solution` with ``stats``: ``num_steps``, ``max_steps``,
+    ``num_jacobians`` (steps that linearised with the Jacobian on), ``num_trials`` (trials on the
+    residuals alone) and ``abandoned``.
     """
     fn = _NoAux(fn)
     y0 = jax.tree.map(jnp.asarray, y0)
-    state, done, result = _init(solver, fn, y0, args)
-    y, steps = y0, 0
+    if residuals is not None:
+        r_struct = jax.eval_shape(residuals, y0, args)
+        full = (args, jnp.asarray(True), jnp.zeros(r_struct.shape, r_struct.dtype))
+    else:
+        full = args
+    state, done, result = _init(solver, fn, y0, full)
+    y, steps, jacobians, trials, abandoned = y0, 0, 0, 0, False
     while steps < max_steps and not bool(done) and result == optx.RESULTS.successful:
-        y, state, done, result = _step(solver, fn, y, args, state)
+        if residuals is not None and steps > 0 and int(state.num_steps_since_acceptance) > 0:
+            known = residuals(state.y_eval, args)
+            trial = _step(solver, fn, y, (args, jnp.asarray(False), known), state)
+            trials += 1
+            if int(trial[1].num_steps_since_acceptance) == 0:  # accepted after all: linearise there
+                trial = _step(solver, fn, y, full, state)
+                jacobians += 1
+            y, state, done, result = trial
+        else:
+            y, state, done, result = _step(solver, fn, y, full, state)
+            jacobians += 1
         steps += 1
+        entry = {"iteration": steps - 1, "loss": 0.5 * float(jnp.sum(state.f_info.residual ** 2)),
+                 "step_size": float(state.search_state.step_size),
+                 "accepted": int(state.num_steps_since_acceptance) == 0, "y": y}
         if on_step is not None:
-            on_step({"iteration": steps - 1, "loss": 0.5 * float(jnp.sum(state.f_info.residual ** 2)),
-                     "step_size": float(state.search_state.step_size),
-                     "accepted": int(state.num_steps_since_acceptance) == 0, "y": y})
-    if result == optx.RESULTS.successful and not bool(done):
+            on_step(entry)
+        if give_up is not None and not bool(done) and give_up(entry):
+            abandoned = True
+            break
+    if result == optx.RESULTS.successful and not bool(done) and not abandoned:
         result = optx.RESULTS.nonlinear_max_steps_reached
-    return optx.Solution(value=y, result=result, aux=None, stats={"num_steps": steps, "max_steps": max_steps},
+    return optx.Solution(value=y, result=result, aux=None,
+                         stats={"num_steps": steps, "max_steps": max_steps, "num_jacobians": jacobians,
+                                "num_trials": trials, "abandoned": abandoned},
                          state=state)
 
 

@@ -36,7 +36,9 @@ def _recover(glue: float, evaporation: float) -> None:
     ends = result.extra["lm_starts"]
     # 3 coarse runs; the fine stage from those within FINE_STAGE_RATIO of the best coarse loss
     assert len(ends) == 3 and result.extra["coarse_stage_blur_frames"] == 2.0
-    assert result.n_jacobian_evals == result.iterations  # one per LM step, none after
+    # one Jacobian per LM step but for trials after a rejection (residuals only), none after
+    assert 0 < result.n_jacobian_evals <= result.iterations
+    assert result.n_residual_evals - (1 + 32) >= result.iterations - result.n_jacobian_evals  # 32: the search's
 
 
 @pytest.fixture

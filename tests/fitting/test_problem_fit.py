@@ -112,7 +112,8 @@ def test_fit_result_residuals_and_stderr_are_those_at_the_fitted_values(problem)
     jac = np.asarray(jax.jit(jacobian)(problem, y))
     se = np.sqrt(np.diag(covariance(jac, r.residuals, method=r.stderr_method, blocks=3)))
     np.testing.assert_allclose([r.stderr[n] / r.values[n] for n in problem.names], se, rtol=1e-6)
-    assert r.n_jacobian_evals == r.iterations and r.n_residual_evals == 1  # the start; no search
+    # the start (no search), then each step with its Jacobian or (after a rejection) a trial without
+    assert r.n_jacobian_evals + (r.n_residual_evals - 1) >= r.iterations and r.n_jacobian_evals >= 1
 
 
 def test_covariance_of_a_linear_model_is_the_textbook_one():
