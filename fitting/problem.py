@@ -34,6 +34,7 @@ muscles' ``onset`` is a clip time.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 
@@ -112,7 +113,7 @@ class FitProblem(eqx.Module):
         names: the fitted parameters, in :class:`LipParameters` order.
         n_frames: frames simulated from ``scene.time_origin`` (covering the last target time).
         tau, visible_gap: soft-metric settings (see :func:`jaxlips.render.profile.profile_metrics`).
-        work_width: the target's analysis work width (px) for the measurement model; None: compare
+        work_width: () the target's analysis work width (px) for the measurement model; None: compare
             the soft metrics as they are.
         blur: σ (frames) of the coarse stage's smoothing (0: none). smoothness: ω of the activation's
             roughness rows. count_weight: κ of the count rows (0: none). count: (T,) the target's
@@ -128,7 +129,7 @@ class FitProblem(eqx.Module):
     n_frames: int = eqx.field(static=True)
     tau: float = eqx.field(static=True, default=1e-4)
     visible_gap: float = eqx.field(static=True, default=VISIBLE_GAP)
-    work_width: float | None = eqx.field(static=True, default=None)
+    work_width: Array | None = None
     blur: Array | float = 0.0
     smoothness: float = eqx.field(static=True, default=0.0)
     count_weight: float = eqx.field(static=True, default=0.0)
@@ -219,7 +220,9 @@ def make_problem(
         n_frames=int(n_frames),
         tau=float(tau),
         visible_gap=float(visible_gap),
-        work_width=float(target.work_width) if measurement else None,
+        # an array: clips analysed at other work widths share one compiled program (a corpus fit
+        # compiles once, not once per clip)
+        work_width=jnp.asarray(float(target.work_width), dtype) if measurement else None,
         smoothness=float(smoothness),
         blur=jnp.zeros((), dtype),  # an array: the coarse stage's σ is a value of the same program
         count_weight=float(count_weight),
@@ -278,10 +281,12 @@ def fitted_scene(problem: FitProblem, y: LipParameters) -> Scene:
     return problem.scene.with_parameters(y.constrained())
 
 
+@functools.partial(jax.jit, static_argnames="count")
 def simulated_curves(problem: FitProblem, y: LipParameters, *, count: bool = False) -> tuple[Array, Array]:
     """Simulate at ``y``: times (F+1,) from the origin and the soft metric curves (3, F+1) (area, width,
     height); with ``count`` a fourth row, the smooth count of openings (not through the measurement
-    model: a count is a count)."""
+    model: a count is a count). Compiled as one program (called alone, the metrics' small operations
+    would each compile on their own: ~250 compilations, 9 s, in one fit command)."""
     traj = simulate(fitted_scene(problem, y), n_frames=problem.n_frames, check_finite=False)
     keys = FITTED_METRICS + (("soft_count",) if count else ())
 

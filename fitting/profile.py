@@ -49,8 +49,8 @@ def profile_report(problem: FitProblem, result, *, points: int = PROFILE_GRID) -
         moved = eqx.tree_at(lambda p: p.coefficients, profile, yy.glue_profile)
         return jnp.exp(yy.glue_strength) * moved.relative(basis)
 
-    g = np.asarray(g_of(flat), np.float64)
-    grad = np.asarray(jax.jacfwd(g_of)(flat), np.float64)  # (points, P)
+    g, grad = jax.jit(lambda th: (g_of(th), jax.jacfwd(g_of)(th)))(flat)  # one program, not many small ones
+    g, grad = np.asarray(g, np.float64), np.asarray(grad, np.float64)  # (points,), (points, P)
     cov = covariance(np.asarray(result.jacobian), np.asarray(result.residuals), method=result.stderr_method,
                      blocks=problem.num_blocks, penalty_rows=problem.num_penalty_rows)
     var = np.einsum("ip,pq,iq->i", grad, cov, grad)

@@ -188,7 +188,12 @@ def final_residuals_and_jacobian(sol) -> tuple[np.ndarray, np.ndarray]:
     """The residuals (M,) and Jacobian (M, P) at the last accepted point (``sol.value``), from the
     solver's state: the Jacobian is a matrix product there (our JVP rule), so no simulation runs
     again for them."""
-    return np.asarray(sol.state.f_info.residual), np.asarray(sol.state.f_info.jac.as_matrix())
+    return np.asarray(sol.state.f_info.residual), np.asarray(_as_matrix(sol.state.f_info.jac))
+
+
+@eqx.filter_jit
+def _as_matrix(operator):
+    return operator.as_matrix()
 
 
 def solve_message(sol) -> str:

@@ -318,3 +318,15 @@ def test_the_coarse_stage_smooths_the_residuals_over_frames(problem):
     smooth = np.asarray(residuals(y, dataclasses.replace(problem, blur=1.5))).reshape(3, -1)
     np.testing.assert_allclose(smooth, plain @ b.T, rtol=1e-10, atol=1e-14)
     assert not np.allclose(smooth, plain)
+
+
+def test_clips_of_other_work_widths_share_one_compiled_program(mesh):
+    """The measurement model's work width is a value, not part of the program: two clips analysed at
+    different widths give problems of one structure (one compilation for a corpus of such clips)."""
+    scene, _ = scenario_scene("single", mesh, fps=30, hard=False, dtype=jnp.float32)
+    t = np.arange(8) / 30
+    values = np.stack([np.linspace(0, 0.1, 8), np.linspace(0, 0.9, 8), np.linspace(0, 0.25, 8)])
+    a, b = (make_problem(scene, Target(t=t, values=values, count=np.r_[0, np.ones(7)], work_width=w), ("muscle_gain",))
+            for w in (180.0, 240.0))
+    assert jax.tree.structure(a) == jax.tree.structure(b)
+    assert float(a.work_width) == 180.0 and float(b.work_width) == 240.0
