@@ -37,7 +37,8 @@ class FitResult:
         correlation: (P, P) correlation matrix of the fitted parameters.
         converged: whether Levenberg–Marquardt met its tolerances. message: optimistix's result.
         iterations: LM steps taken. n_residual_evals / n_jacobian_evals: simulations run (a Jacobian is
-            one batched forward-mode run with P tangents).
+            one batched forward-mode run with P tangents; the residual evaluations are the start, the
+            start search's points and LM's trials after a rejected step, which need no Jacobian).
         wall_time: seconds. loss, start_loss: ½ Σ r² at the end and at the start.
         t: (T,) target times. target, fitted, start_curves: (3, T) area, width, height curves.
         residuals: (3T,) weighted residuals at the end. jacobian: (3T, P) their Jacobian w.r.t. the

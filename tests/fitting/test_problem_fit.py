@@ -80,38 +80,47 @@ def test_full_residual_jacobian_matches_central_differences(problem4):
         assert errors[1] <= 1e-4 and errors[1] <= max(errors[0] * 1.5, 1e-6), (name, errors)
 
 
-def test_batched_tangents_give_the_columns_of_single_jvps(problem, mesh):
+def _start4(problem4, **values):
+    """Values of the four unknowns of ``problem4`` (the onset off the time-step grid, as in the CD test)."""
+    return {"glue_strength": 0.08, "evaporation_rate": 100.0, "onset": 0.0123,
+            "muscle_gain": float(problem4.scene.muscles.gain), **values}
+
+
+def test_batched_tangents_give_the_columns_of_single_jvps(problem4, mesh):
     """The Jacobian's tangents run batched (vmap): each column must be the plain JVP along that
-    unknown, in ``problem.names`` order (the order of the pytree's flattening)."""
-    y = unknowns(problem, {"evaporation_rate": 100.0, "muscle_gain": float(problem.scene.muscles.gain)})
-    a = np.asarray(jax.jit(jacobian)(problem, y))
-    assert a.shape == (problem.num_residuals, 2)
+    unknown, in ``problem.names`` order (the order of the pytree's flattening). (On the problem of the
+    central-difference test: its compiled Jacobian is reused.)"""
+    y = unknowns(problem4, _start4(problem4, onset=float(problem4.scene.muscles.onset)))  # the scene's values
+    a = np.asarray(jax.jit(jacobian)(problem4, y))
+    assert a.shape == (problem4.num_residuals, 4)
     flat, unravel = ravel_pytree(y)
-    column = jax.jit(lambda v: jax.jvp(lambda f: residuals(unravel(f), problem), (flat,), (v,))[1])  # one compile
-    for j in range(2):
+    column = jax.jit(lambda v: jax.jvp(lambda f: residuals(unravel(f), problem4), (flat,), (v,))[1])  # one compile
+    for j in range(4):
         col = column(jnp.zeros_like(flat).at[j].set(1.0))
         np.testing.assert_allclose(a[:, j], np.asarray(col), rtol=1e-9, atol=1e-12 * np.abs(a).max())
     # one parameter: a plain JVP (no batch of one), the same column
     single = _made_up_problem(mesh, ("muscle_gain",))
-    c = np.asarray(jax.jit(jacobian)(single, unknowns(single, {"muscle_gain": float(problem.scene.muscles.gain)})))
-    assert c.shape == (problem.num_residuals, 1)
-    np.testing.assert_allclose(c[:, 0], a[:, 1], rtol=1e-9, atol=1e-12 * np.abs(a).max())
+    c = np.asarray(jax.jit(jacobian)(single, unknowns(single, {"muscle_gain": float(problem4.scene.muscles.gain)})))
+    assert c.shape == (problem4.num_residuals, 1)
+    np.testing.assert_allclose(c[:, 0], a[:, 3], rtol=1e-9, atol=1e-12 * np.abs(a).max())
 
 
-def test_fit_result_residuals_and_stderr_are_those_at_the_fitted_values(problem):
+def test_fit_result_residuals_and_stderr_are_those_at_the_fitted_values(problem4):
     """The result's residuals and standard errors come from the solver's last accepted step (no
     extra simulation): they must equal the residuals and the covariance recomputed at the values
-    (float64, two LM steps from a start off in the evaporation rate)."""
+    (float64, two LM steps from a start off in the evaporation rate; the problem of the
+    central-difference test, whose residuals and Jacobian are compiled already)."""
     from fitting import fit
 
-    start = {"evaporation_rate": 60.0, "muscle_gain": float(problem.scene.muscles.gain)}
-    r = fit(problem, start, max_steps=2, search=False, progress=False)
-    y = unknowns(problem, r.values)
+    r = fit(problem4, _start4(problem4, evaporation_rate=60.0), max_steps=2, search=False, progress=False)
+    y = unknowns(problem4, r.values)
     assert abs(r.values["evaporation_rate"] - 60.0) > 1e-6  # θ moved
-    np.testing.assert_allclose(r.residuals, np.asarray(jax.jit(residuals)(y, problem)), rtol=1e-7, atol=1e-10)
-    jac = np.asarray(jax.jit(jacobian)(problem, y))
+    np.testing.assert_allclose(r.residuals, np.asarray(jax.jit(residuals)(y, problem4)), rtol=1e-7, atol=1e-10)
+    jac = np.asarray(jax.jit(jacobian)(problem4, y))
     se = np.sqrt(np.diag(covariance(jac, r.residuals, method=r.stderr_method, blocks=3)))
-    np.testing.assert_allclose([r.stderr[n] / r.values[n] for n in problem.names], se, rtol=1e-6)
+    positive = {"glue_strength", "evaporation_rate", "muscle_gain"}  # log-fitted: relative errors
+    np.testing.assert_allclose([r.stderr[n] / (r.values[n] if n in positive else 1.0) for n in problem4.names], se,
+                               rtol=1e-6)
     # the start (no search), then each step with its Jacobian or (after a rejection) a trial without
     assert r.n_jacobian_evals + (r.n_residual_evals - 1) >= r.iterations and r.n_jacobian_evals >= 1
 
