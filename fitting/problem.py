@@ -34,6 +34,7 @@ muscles' ``onset`` is a clip time.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from collections.abc import Sequence
@@ -48,7 +49,7 @@ from jaxlips.lips.constants import VISIBLE_GAP
 from jaxlips.lips.activation import second_differences
 from jaxlips.lips.glue_profile import PROFILE_SMOOTHNESS, profile_penalty, profile_penalty_rows
 from jaxlips.lips.parameters import PARAMETER_INFO, LipParameters, base_name
-from jaxlips.lips.presets import scenario_scene
+from jaxlips.lips.presets import SCENARIOS, scenario_scene
 from jaxlips.lips.scene import Scene
 from jaxlips.lips.simulate import simulate
 from jaxlips.render.outline import MouthOutline
@@ -94,10 +95,13 @@ DEFAULT_START = {"evaporation_rate": 100.0}
 def fit_scene(scenario: str, mesh, *, fps: float, dtype=jnp.float32, rise: float = OPENING_RISE,
               dt_max: float | None = None, activation=None, glue_profile=None, **params) -> Scene:
     """The smooth (differentiable) scene a fit starts from: the ``scenario`` preset on ``mesh`` at
-    ``fps`` with the fitting ramp ``rise`` (or the preset's own activation, or ``activation`` rows
-    (times, values)); ``glue_profile``: (x, g) rows of the glue along the mouth line instead of the
-    preset's; ``params``: values of :class:`LipParameters` fields
-    (:meth:`~jaxlips.lips.scene.Scene.with_parameters`)."""
+    ``fps`` with the fitting ramp ``rise``, or ``activation`` rows (times, values) — not the preset's
+    own time course (``double``'s two stages, ``speech``'s syllables are forward animations; a fit
+    assumes one ramp with its onset and gain as nuisances, or fits a(t) itself); ``glue_profile``: (x, g)
+    rows of the glue along the mouth line instead of the preset's; ``params``: values of
+    :class:`LipParameters` fields (:meth:`~jaxlips.lips.scene.Scene.with_parameters`)."""
+    if activation is None and isinstance(scenario, str) and scenario in SCENARIOS:
+        scenario = dataclasses.replace(SCENARIOS[scenario], activation=None)
     scene, _ = scenario_scene(scenario, mesh, fps=fps, dtype=dtype, dt_max=dt_max, hard=False, rise=rise,
                               activation=activation, glue_profile=glue_profile)
     return scene.with_parameters(**params) if params else scene

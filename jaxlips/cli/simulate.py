@@ -6,7 +6,7 @@
 ``DIR/SCENARIO.json`` (scenario, parameters, frames, the time/frame each saliva element broke, mouth
 corners and width), both atomically. Presets break with the hard switch (``--smooth``: the
 differentiable damage at the default temperature τ). ``--glue-strength`` (uniform glue; for ``double`` the base
-value, the patch keeping its ratio 0.18/0.08 to it), ``--evaporation-rate``, ``--lambda-max`` and
+value, the patch keeping its ratio 0.3/0.08 to it), ``--evaporation-rate``, ``--lambda-max`` and
 ``--initial-moisture`` override the preset.
 
 Rendering (camera :meth:`~jaxlips.render.camera.Camera.around_mouth` with the mouth ``--mouth-px``
@@ -165,7 +165,8 @@ trajectory and summary:
 
   nonsticky  no glue: the lips part along the whole width at once
   single     uniform glue 0.08: one opening zippering from the centre to the corners
-  double     glue 0.08 with 0.18 on a 4 mm central patch: two openings, then the bridge breaks
+  double     glue 0.08 with 0.3 on a 4 mm central patch, a two-stage pull: two openings, the bridge
+             holding until the pull rises again at 0.7 s, then one (merge at frame ~45)
   speech     uniform glue 0.08, evaporation 20 /s, three syllables over 3 s: the lips open, close,
              stick again and re-open (--activation act.csv: your own a(t))
 
@@ -206,7 +207,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                    help="output folder, created if missing (default: print the summary only)")
     p.add_argument("--glue-strength", type=float, default=None, metavar="G",
                    help="glue strength, dimensionless (default the preset's: 0.08 for single and double, "
-                        "0 for nonsticky; for double the base value, the patch keeping its ratio 0.18/0.08)")
+                        "0 for nonsticky; for double the base value, the patch keeping its ratio 0.3/0.08)")
     p.add_argument("--evaporation-rate", type=float, default=None, metavar="PHI",
                    help="saliva evaporation rate in moisture units per s (moisture starts at 100; "
                         "default the preset's, 0 /s: no evaporation)")
@@ -217,7 +218,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                    help="saliva moisture at t = 0, in moisture units (default 100, the critical moisture)")
     p.add_argument("--rise", type=float, default=None, metavar="S",
                    help="muscle activation ramp in s (default the presets' 0.25; 'jaxlips fit' ramps over 1.0, "
-                        "so --rise 1 renders a video with the ramp the fit assumes)")
+                        "so --rise 1 renders a video with the ramp the fit assumes; for double and speech it "
+                        "replaces their own activation time course)")
     p.add_argument("--activation", default=None, metavar="ACT.csv",
                    help="muscle activation over time: rows t,a (s, >= 0; a header line allowed), linear in "
                         "between, instead of the preset's (the duration defaults to the last row's time)")

@@ -4,14 +4,16 @@ Presets (:data:`SCENARIOS`):
 
 * ``nonsticky`` — no glue: the saliva layer starts broken, the lips part along the whole width at once;
 * ``single`` — uniform glue g = 0.08: the opening starts at the centre and zippers to the corners;
-* ``double`` — glue 0.08 with 0.18 on the central elements (a 4 mm patch): two openings either side
-  of a stuck central bridge, which then breaks and they merge (the paper: about frame 45 at 60 fps);
+* ``double`` — glue 0.08 with 0.3 on the central elements (a 4 mm patch) and a two-stage muscle
+  activation (:data:`DOUBLE_ACTIVATION`): two openings either side of a stuck central bridge, which
+  holds until the muscles pull harder and then breaks, and they merge (the paper: about frame 45 at
+  60 fps; ours at frame 45 on the coarse mesh, 43 on the medium, 42 on the paper mesh);
 * ``speech`` — uniform glue 0.08, evaporation 20 /s, and a muscle activation over 3 s with three
   syllables (:data:`SPEECH_ACTIVATION`): the mouth opens, closes, the saliva re-forms
   (:mod:`jaxlips.lips.contact`) and the next opening zips from the centre again, drier each time.
 
-The paper's three are a one-ramp muscle activation; all use the hard breaking switch (forward
-animations). Any of them takes an activation a(t) instead (``activation=(times, values)``, linear in
+``nonsticky`` and ``single`` are the paper's one-ramp muscle activation; all use the hard breaking
+switch (forward animations). Any of them takes an activation a(t) instead (``activation=(times, values)``, linear in
 between); the command ``jaxlips simulate`` runs them (:mod:`jaxlips.cli.simulate`).
 """
 
@@ -29,7 +31,8 @@ from jaxlips.lips.mesh import mouth_mesh
 from jaxlips.lips.saliva import glue_pattern
 from jaxlips.lips.scene import Scene, make_scene
 
-__all__ = ["Scenario", "SCENARIOS", "SPEECH_ACTIVATION", "scenario_scene", "broken_time"]
+__all__ = ["Scenario", "SCENARIOS", "SPEECH_ACTIVATION", "DOUBLE_ACTIVATION", "DOUBLE_PATCH_STRENGTH",
+           "PAPER_DOUBLE", "scenario_scene", "broken_time"]
 
 #: The ``speech`` preset's a(t) rows (s, activation): three syllables, each a 0.2 s rise to a
 #: different peak, a 0.15 s hold and a 0.2 s release, 0.4–0.5 s closed between them.
@@ -39,6 +42,22 @@ SPEECH_ACTIVATION = (
 )
 
 
+#: The ``double`` preset's a(t) rows (s, activation): a rise to 0.8 in 0.25 s, which parts the uniform
+#: glue (0.08) at both sides of the central patch but not the patch, held to 0.7 s, then a rise to 1.3
+#: by 0.75 s, which breaks the central bridge: the two openings merge at frame 45 (coarse), 43
+#: (medium) and 42 (paper mesh) at 60 fps, the paper's "about frame 45". Why a time course: with the
+#: paper's one ramp (complete at 0.25 s) the bridge broke at frames 11–12 whatever the central glue
+#: (the pull only grows), so its timing would be set by the glue and the mesh; here it is set by the
+#: second rise. Measured alternatives (hard switch, 60 frames): a hold at 0.4–0.6 opens nothing on the
+#: coarse mesh before the second rise; 0.85–0.95 breaks the bridge during the hold there; a hold at 1.0
+#: with patch 0.3 breaks it at frame 12 on the paper mesh (a finer mesh concentrates more stress on the
+#: patch's edge); patch 0.25 breaks during the hold at 0.8 on the paper and medium meshes; patch 0.4–0.5
+#: leaves 4 openings on the finer meshes; a second level of 1.2 never breaks the bridge on the coarse
+#: mesh, 1.5 leaves 3 openings for a few frames after the merge on the paper mesh.
+DOUBLE_ACTIVATION = ((0.0, 0.25, 0.7, 0.75), (0.0, 0.8, 0.8, 1.3))
+#: The ``double`` preset's glue on its central patch (the paper's one stronger element had 0.18: with
+#: it the bridge broke during the hold on every mesh, see :data:`DOUBLE_ACTIVATION`).
+DOUBLE_PATCH_STRENGTH = 0.3
 @dataclass(frozen=True)
 class Scenario:
     """A preset. ``glue``: "none", "uniform" or "central"; ``glue_strength`` the uniform/base value,
@@ -62,13 +81,20 @@ SCENARIOS: dict[str, Scenario] = {
     "nonsticky": Scenario("nonsticky", "no glue: the lips part along the whole width at once", "none", 0.0),
     "single": Scenario("single", "uniform glue 0.08: one opening zippering from the centre to the corners", "uniform"),
     "double": Scenario(
-        "double", "glue 0.08 with 0.18 on the central elements: two openings, then the bridge breaks", "central"
+        "double", "glue 0.08 with 0.3 on the central elements, a two-stage pull: two openings, then the bridge breaks",
+        "central", patch_strength=DOUBLE_PATCH_STRENGTH, activation=DOUBLE_ACTIVATION,
     ),
     "speech": Scenario(
         "speech", "uniform glue 0.08, evaporation 20 /s, three syllables: the lips open, close and stick again",
         "uniform", evaporation_rate=20.0, duration=3.0, activation=SPEECH_ACTIVATION,
     ),
 }
+
+#: The paper's own double opening (Leach & Maddock): 0.18 on the central elements and the one ramp,
+#: ``scenario_scene(PAPER_DOUBLE, mesh)``. Its bridge breaks at frame 11–12 (coarse mesh: two openings
+#: at frames 9–10, one from 11): the mechanics of two openings and their merge in 0.2 s of simulation,
+#: which the checks of the renderer and the time step use.
+PAPER_DOUBLE = Scenario("double", "the paper's: glue 0.08 with 0.18 on the central elements, one ramp", "central")
 
 
 def scenario_scene(
@@ -93,6 +119,8 @@ def scenario_scene(
     default temperature (for fitting and gradients).
 
     ``activation``: (times, values) rows of a(t) (s, ≥ 0; linear in between) instead of the preset's.
+    ``rise`` (in ``scene_kw``, s): the one ramp of that rise, also for a preset with its own time course
+    (``double``, ``speech``).
     ``glue_profile``: (x, g) rows of the glue along the mouth line (x ∈ [−1, 1] corner to corner, g ≥ 0;
     linear in between, :func:`~jaxlips.lips.glue_profile.profile_glue`) instead of the preset's glue;
     ``glue_strength`` then becomes the profile's mean.
@@ -110,6 +138,8 @@ def scenario_scene(
     for k, v in (("evaporation_rate", evaporation_rate), ("lambda_max", lambda_max), ("initial_moisture", initial_moisture)):
         if v is not None:
             upd[k] = float(v)
+    if activation is None and scene_kw.get("rise") is not None and sc.activation is not None:
+        upd["activation"] = None  # a rise asks for the one ramp instead of the preset's time course
     if activation is not None:
         times, values = (tuple(float(v) for v in np.ravel(a)) for a in activation)
         upd["activation"] = (times, values)

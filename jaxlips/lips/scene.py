@@ -44,8 +44,8 @@ gave 6e-4 at the best FD step, τ = 0.002 did not converge). The smooth damage a
 softening the layer well before λ_c, which blurs the double-opening behaviour, so the presets
 (:mod:`jaxlips.lips.presets`) use the hard switch for forward animations. Hard switch, coarse mesh:
 ``single`` opens at the centre at frame 8 and zips out to the last glued columns by frame 11;
-``double`` shows two openings at frames 10–11 and one from frame 12 (the paper: ~45 — our central
-bridge breaks much earlier, since the muscle activation is complete at 0.25 s).
+``double`` (its two-stage activation, :data:`jaxlips.lips.presets.DOUBLE_ACTIVATION`) shows two
+openings from frame 11 and one from frame 45 (the paper: ~45).
 
 The simulation itself: :mod:`jaxlips.lips.simulate`; its time step: :mod:`jaxlips.lips.timestep`.
 """

@@ -23,7 +23,8 @@ def problem():
     """A short smooth double-opening scene with a flat 4-coefficient profile against a made-up target
     whose count says two openings, then one (the gradient does not care how well it fits)."""
     mesh = mouth_mesh("coarse")
-    scene, _ = scenario_scene("double", mesh, fps=30, hard=False, evaporation_rate=100.0, dtype=jnp.float64)
+    scene, _ = scenario_scene("double", mesh, fps=30, hard=False, evaporation_rate=100.0, dtype=jnp.float64,
+                              rise=0.25)  # one ramp (not the preset's two stages): the lips part within 8 frames
     scene = scene.with_glue_profile(N)
     t = np.arange(8) / 30
     values = np.stack([np.linspace(0, 0.1, 8), np.linspace(0, 0.9, 8), np.linspace(0, 0.25, 8)])

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from jaxlips import count_openings, frame_time_step, mouth_mesh, open_segments, scenario_scene, simulate
+from jaxlips.lips.presets import PAPER_DOUBLE
 from jaxlips.cli.simulate import add_parser
 from jaxlips.lips.constants import GLUE_STRENGTH, PATCH_GLUE_STRENGTH, VISIBLE_GAP
 from jaxlips.lips.moisture import Moisture, moisture_at, stickiness
@@ -46,7 +47,9 @@ def _intervals(row):
 def runs(coarse):
     out = {}
     for name, dur in (("nonsticky", 0.3), ("single", 0.35), ("double", 0.35)):
-        scene, _ = scenario_scene(name, coarse)
+        # the paper's double (one ramp): its mechanics in 0.35 s (the preset's own time course holds
+        # the bridge to frame ~45: test_the_double_preset_holds_its_bridge_to_frames_40_to_50)
+        scene, _ = scenario_scene(PAPER_DOUBLE if name == "double" else name, coarse)
         tr = simulate(scene, dur)
         out[name] = (scene, {k: np.asarray(getattr(tr, k)) for k in ("gap", "damage", "time", "moisture")})
     return out
@@ -269,3 +272,34 @@ def test_simulate_command_writes_npz_and_summary(coarse, tmp_path):
     assert summary["frames"] == frames and summary["parameters"]["glue_strength"] == 0.1
     assert summary["parameters"]["lambda_max"] == 1.5 and summary["parameters"]["initial_moisture"] == 90
     assert summary["mouth_width"] == pytest.approx(coarse.mouth_width) and len(summary["saliva_broken_frame"]) == n_saliva
+
+
+@pytest.mark.parametrize("resolution", ["coarse", "paper"])
+def test_the_double_preset_holds_its_bridge_to_frames_40_to_50(resolution):
+    """The paper's double opening at its time (issue #16): two openings either side of the central
+    bridge from early on, the bridge holding until frames 40–50 at 60 fps, then one opening, on the
+    coarse and the paper mesh (the preset as it is: hard switch, float32, its two-stage activation).
+    On the coarse mesh the soft metrics' width and area jump at the merge (the paper's figures). On the
+    paper mesh they do not: the soft metrics see one opening from frame ~20 on (soft count 1, width
+    0.835 W) while the bridge's two columns still hold (a strand across a visible gap); left open."""
+    from jaxlips import MouthOutline, profile_metrics
+
+    mesh = mouth_mesh(resolution)
+    scene, _ = scenario_scene("double", mesh)
+    tr = simulate(scene, n_frames=52)
+    n = count_openings(open_segments(scene, tr.gap, tr.damage))  # n[i]: frame i + 1
+    two = np.flatnonzero(n == 2)
+    assert len(two) >= 20 and two.min() <= 15, n  # two openings well before the merge
+    merge = int(two.max()) + 1
+    assert 40 <= merge + 1 <= 50 and np.all(n[merge:] == 1) and np.all(n[: two.min()] == 0), n
+    assert np.all(n[two.min():merge] == 2), n  # the bridge holds throughout
+    if resolution != "coarse":
+        return
+    outline = MouthOutline.of(mesh)
+    pos, dam, _ = tr.with_rest()
+    m = jax.vmap(lambda x, d: profile_metrics(outline, x, d))(jnp.asarray(pos), jnp.asarray(dam))
+    w, a = np.asarray(m["width"])[1:], np.asarray(m["area"])[1:]  # as n
+    dw, da = np.diff(w), np.diff(a)
+    rest = lambda d: np.delete(np.abs(d[two.min():]), merge - 1 - two.min()).max()  # noqa: E731
+    assert dw[merge - 1] > 0.2 and dw[merge - 1] > 3 * rest(dw), w
+    assert da[merge - 1] > 2 * rest(da), a

@@ -32,7 +32,7 @@ from jaxlips import (
 from jaxlips.cli.simulate import add_parser
 from jaxlips.fem.integrator import central_difference_coefficients
 from jaxlips.lips.mesh import RESOLUTIONS
-from jaxlips.lips.presets import broken_time
+from jaxlips.lips.presets import PAPER_DOUBLE, broken_time
 from jaxlips.lips.slit_inertia import apply_mass, correct_update, solve_mass
 from jaxlips.lips.timestep import DEFAULT_DT, REFERENCE_DT, STABLE_DT, default_time_step
 
@@ -175,7 +175,10 @@ def pairs_of_runs(coarse):
     for name in ("nonsticky", "single", "double"):
         for form in ("reference", "scaled"):
             for hard in (True, False):
-                scene, _ = scenario_scene(name, coarse, dtype=jnp.float64, formulation=form, hard=hard)
+                # the paper's double (one ramp): two openings and their merge within the 24 frames (the
+                # preset's time course holds the bridge to frame ~45, twice the reference's cost)
+                scene, _ = scenario_scene(PAPER_DOUBLE if name == "double" else name, coarse, dtype=jnp.float64,
+                                          formulation=form, hard=hard)
                 tr = simulate(scene, n_frames=REFERENCE_FRAMES)
                 out[name, form, hard] = (scene, jax.tree.map(np.asarray, tr))
     return out

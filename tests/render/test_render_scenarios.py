@@ -25,6 +25,7 @@ from jaxlips import (
     write_video,
 )
 from jaxlips.lips.constants import VISIBLE_GAP
+from jaxlips.lips.presets import PAPER_DOUBLE
 
 FPS = 60.0
 DURATION = 0.35  # 21 simulated frames + the rest frame
@@ -48,7 +49,9 @@ def runs(mesh):
     """name -> (positions (F+1, N, 3), damage (F+1, S)): frame 0 is the mouth at rest."""
     out = {}
     for name in ("nonsticky", "single", "double"):
-        scene, _ = scenario_scene(name, mesh, fps=FPS, dtype=jnp.float64)  # hard switch (preset)
+        # hard switch (preset); the paper's double (one ramp: two openings, then one, within the 21
+        # frames; the preset's own time course holds the bridge to frame ~45)
+        scene, _ = scenario_scene(PAPER_DOUBLE if name == "double" else name, mesh, fps=FPS, dtype=jnp.float64)
         pos, dam, _ = simulate(scene, DURATION).with_rest()
         out[name] = (pos, dam)
     return out
