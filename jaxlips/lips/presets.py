@@ -7,7 +7,8 @@ Presets (:data:`SCENARIOS`):
 * ``double`` — glue 0.08 with 0.3 on the central elements (a 4 mm patch) and a two-stage muscle
   activation (:data:`DOUBLE_ACTIVATION`): two openings either side of a stuck central bridge, which
   holds until the muscles pull harder and then breaks, and they merge (the paper: about frame 45 at
-  60 fps; ours at frame 45 on the coarse mesh, 43 on the medium, 42 on the paper mesh);
+  60 fps; ours one opening from frame 46 on the coarse mesh, 44 on the medium, 43 on the paper
+  mesh, frame 1 at 1/60 s);
 * ``speech`` — uniform glue 0.08, evaporation 20 /s, and a muscle activation over 3 s with three
   syllables (:data:`SPEECH_ACTIVATION`): the mouth opens, closes, the saliva re-forms
   (:mod:`jaxlips.lips.contact`) and the next opening zips from the centre again, drier each time.
@@ -44,8 +45,8 @@ SPEECH_ACTIVATION = (
 
 #: The ``double`` preset's a(t) rows (s, activation): a rise to 0.8 in 0.25 s, which parts the uniform
 #: glue (0.08) at both sides of the central patch but not the patch, held to 0.7 s, then a rise to 1.3
-#: by 0.75 s, which breaks the central bridge: the two openings merge at frame 45 (coarse), 43
-#: (medium) and 42 (paper mesh) at 60 fps, the paper's "about frame 45". Why a time course: with the
+#: by 0.75 s, which breaks the central bridge: one opening from frame 46 (coarse), 44
+#: (medium) and 43 (paper mesh) at 60 fps (frame 1 at 1/60 s), the paper's "about frame 45". Why a time course: with the
 #: paper's one ramp (complete at 0.25 s) the bridge broke at frames 11–12 whatever the central glue
 #: (the pull only grows), so its timing would be set by the glue and the mesh; here it is set by the
 #: second rise. Measured alternatives (hard switch, 60 frames): a hold at 0.4–0.6 opens nothing on the
