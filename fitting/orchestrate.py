@@ -84,10 +84,7 @@ def _lm_runs(problem, candidates, solver, max_steps, n_search, progress, history
     minimum) whose loss is still above this factor times the lowest end of the runs before it."""
     runs = []
     for k, (y_start, start_loss) in enumerate(candidates):
-        best = min((r["loss"] for r in runs), default=math.inf)
-
-        def give_up(entry, bound=(give_up_ratio or math.inf) * best):
-            return not entry["accepted"] and entry["loss"] > bound
+        bound = (give_up_ratio or math.inf) * min((r["loss"] for r in runs), default=math.inf)
 
         history = history_of.new()
         if n_search:
@@ -99,7 +96,8 @@ def _lm_runs(problem, candidates, solver, max_steps, n_search, progress, history
             print(f"  Levenberg-Marquardt from start {k + 1}/{len(candidates)} ({label} {start_loss:.6e}): {pars}",
                   file=sys.stderr, flush=True)
         sol = least_squares(residual_function(), solver, y_start, problem, max_steps=max_steps, on_step=on_step,
-                            residuals=_residuals, give_up=give_up if give_up_ratio and runs else None)
+                            residuals=_residuals,
+                            give_up=lambda e: not e["accepted"] and e["loss"] > bound)  # noqa: B023 (used in this pass)
         if sol.stats["abandoned"] and progress is True:
             print(f"  (given up: loss above {give_up_ratio:g}x the best end so far after a rejected step)",
                   file=sys.stderr, flush=True)

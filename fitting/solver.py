@@ -20,7 +20,7 @@ state between steps.
 
 Two savings the compiled loop cannot make, both decided between steps:
 
-* **No Jacobian for a rejected step** (``lazy_jacobian``). A step evaluates the residuals at the
+* **No Jacobian for a rejected step** (``residuals=``). A step evaluates the residuals at the
   trial point and linearises there; whether the trial is accepted depends on the residuals only
   (the trust region's ratio of actual to predicted reduction, the prediction from the last accepted
   point's Jacobian), and a rejected step keeps the old Jacobian. After a rejection the next trial is
@@ -28,7 +28,9 @@ Two savings the compiled loop cannot make, both decided between steps:
   residuals are computed first by a residuals-only program (one simulation instead of one with P
   tangents), and the step runs on them with the Jacobian switched off; if that trial is accepted after
   all, the step is run again with it. The same compiled step serves both (the switch is a traced
-  flag, the residuals an argument: no second simulation compiled into it), the same decisions.
+  flag, the residuals an argument: no second simulation compiled into it). The decisions are those of
+  the residuals program, whose float32 rounding can differ from the linearising step's own: on a rugged
+  loss a borderline trial can go the other way (the path, not the method, changes).
 * **Giving up a hopeless run** (``give_up``): a caller's test after each step, e.g. a run whose
   loss, after a rejected step, is still many times that of an end already found
   (:func:`fitting.orchestrate.fit`).
