@@ -1,9 +1,9 @@
 """The residuals' forward-mode Jacobian, streamed: memory flat in the number of time steps.
 
-:func:`residual_function` wraps :func:`~fitting.problem.residuals` in a ``jax.custom_jvp`` whose
-rule builds the whole Jacobian by forward-mode ``jvp`` along each unknown in turn, so that
-``jax.linearize`` (optimistix's ``jac="fwd"``) stores only the small (3T × P) Jacobian rather than
-every linearisation point of the time loop. The P tangents go through the simulation batched
+:func:`residuals_and_jacobian` builds the whole Jacobian by forward-mode ``jvp`` along each unknown
+at once, so that only the small (3T × P) Jacobian is kept rather than every linearisation point of the
+time loop (reverse mode's tape); the fit's solver is handed it (:func:`fitting.solver.least_squares`
+with ``jacobian=``, through :func:`fitting.solver.given_residuals`). The P tangents go through the simulation batched
 (``vmap``): measured faster than one after the other on every mouth mesh
 (``benchmarks/bench_fit.py --tangents``: coarse mouth vmap over 4 tangents 6.2× a forward run,
 paper mouth over 3 tangents 4.57× against 26.7× with ``lax.map``). A single tangent is a plain JVP.
@@ -12,8 +12,6 @@ follow its flattening (:func:`jax.flatten_util.ravel_pytree`), the order of ``pr
 """
 
 from __future__ import annotations
-
-from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
@@ -24,7 +22,7 @@ from jaxlips.lips.parameters import LipParameters
 
 from .problem import FitProblem, residuals
 
-__all__ = ["residual_function", "jacobian", "residuals_and_jacobian"]
+__all__ = ["jacobian", "residuals_and_jacobian"]
 
 
 def residuals_and_jacobian(problem: FitProblem, y: LipParameters) -> tuple[Array, Array]:
@@ -44,31 +42,3 @@ def residuals_and_jacobian(problem: FitProblem, y: LipParameters) -> tuple[Array
 def jacobian(problem: FitProblem, y: LipParameters) -> Array:
     """(3T, P) Jacobian of the residuals w.r.t. the unknowns, by forward mode."""
     return residuals_and_jacobian(problem, y)[1]
-
-
-@jax.custom_jvp
-def _fit_residuals(y, args):
-    return residuals(y, args[0])
-
-
-@_fit_residuals.defjvp
-def _fit_residuals_jvp(primals, tangents):
-    y, (problem, with_jacobian, known) = primals
-    num = ravel_pytree(y)[0].shape[0]
-
-    def without():  # a trial step's: the residuals given, no derivative (discarded if the trial is rejected)
-        return known, jnp.zeros((known.shape[0], num), known.dtype)
-
-    ys, jac = jax.lax.cond(with_jacobian, lambda: residuals_and_jacobian(problem, y), without)
-    return ys, jac @ ravel_pytree(tangents[0])[0]
-
-
-def residual_function() -> Callable[[LipParameters, tuple[FitProblem, Array, Array]], Array]:
-    """``fn(y, (problem, with_jacobian, known)) -> residuals`` for :func:`fitting.solver.least_squares`
-    with ``residuals=``: the streaming forward-mode Jacobian when ``with_jacobian`` (a traced bool) is
-    True; when False, the residuals ``known`` (computed at ``y`` by the fit's residual program) and no
-    derivative, so that a trial step simulates nothing of its own and its program compiles no second
-    simulation. Only the unknowns are differentiated. One function for every fit (no closures, no
-    host callbacks), so that the compiled solver step is reused and can be cached
-    (:mod:`fitting.solver`)."""
-    return _fit_residuals

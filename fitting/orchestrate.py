@@ -3,7 +3,7 @@
 :func:`fit` runs the parts in turn: :func:`~fitting.problem.start_values` and
 :func:`~fitting.problem.unknowns` (the start), :func:`~fitting.search.search_start` (a log grid of
 the saliva parameters), :class:`~fitting.solver.LevenbergMarquardt` stepped by
-:func:`~fitting.solver.least_squares` with the streaming Jacobian (:func:`~fitting.jacobian.residual_function`), then
+:func:`~fitting.solver.least_squares` with the forward-mode Jacobian (:func:`~fitting.jacobian.residuals_and_jacobian`), then
 :func:`~fitting.covariance.standard_errors`, packed into a :class:`~fitting.result.FitResult`.
 
 :func:`fit_clip` is what ``jaxlips fit`` runs and what :func:`fitting.corpus.fit_many` runs on each
@@ -37,8 +37,8 @@ from jaxlips.lips.parameters import PARAMETER_INFO, base_name, flat_names
 
 from .covariance import DEFAULT_METHOD, METHODS, standard_errors
 from .errors import FitError
-from .jacobian import residual_function
-from .problem import FitProblem, residuals, simulated_curves, start_values, unknowns, values_of
+from .jacobian import residuals_and_jacobian
+from .problem import FitProblem, compiled_residuals, simulated_curves, start_values, unknowns, values_of
 from .result import FitResult
 from .search import search_candidates
 from .solver import LevenbergMarquardt, final_residuals_and_jacobian, least_squares, solve_message, termination_norm
@@ -54,8 +54,9 @@ DEFAULT_BLUR = 2.0
 
 
 def _interp_curves(problem: FitProblem, y) -> np.ndarray:
-    times, curves = simulated_curves(problem, y)
-    return np.stack([np.interp(np.asarray(problem.t), np.asarray(times), np.asarray(c)) for c in curves])
+    # the residuals' program (with the count row when the fit has one), not a second one without it
+    times, curves = simulated_curves(problem, y, count=problem.count_weight > 0)
+    return np.stack([np.interp(np.asarray(problem.t), np.asarray(times), np.asarray(c)) for c in curves[:3]])
 
 
 def _brief(values: dict) -> str:
@@ -95,8 +96,8 @@ def _lm_runs(problem, candidates, solver, max_steps, n_search, progress, history
             pars = _brief(values_of(y_start))
             print(f"  Levenberg-Marquardt from start {k + 1}/{len(candidates)} ({label} {start_loss:.6e}): {pars}",
                   file=sys.stderr, flush=True)
-        sol = least_squares(residual_function(), solver, y_start, problem, max_steps=max_steps, on_step=on_step,
-                            residuals=_residuals,
+        sol = least_squares(compiled_residuals, solver, y_start, problem, max_steps=max_steps, on_step=on_step,
+                            jacobian=_linearised,
                             give_up=lambda e: not e["accepted"] and e["loss"] > bound)  # noqa: B023 (used in this pass)
         if sol.stats["abandoned"] and progress is True:
             print(f"  (given up: loss above {give_up_ratio:g}x the best end so far after a rejected step)",
@@ -118,7 +119,14 @@ def _lm_runs(problem, candidates, solver, max_steps, n_search, progress, history
     return runs
 
 
-_residuals = jax.jit(residuals)  # the residuals alone: the start, the search and LM's trial points
+_residuals = compiled_residuals  # the residuals alone: the start, the search and LM's trial points
+
+
+@jax.jit
+def _linearised(y, problem):
+    """The residuals and their Jacobian at ``y``: one compiled program per problem structure, outside
+    the solver's step (:func:`fitting.solver.least_squares` with ``jacobian=``)."""
+    return residuals_and_jacobian(problem, y)
 
 
 #: The fine stage refines only the coarse ends whose loss is within this factor of the best coarse end:

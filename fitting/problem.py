@@ -72,6 +72,8 @@ __all__ = [
     "fitted_scene",
     "simulated_curves",
     "residuals",
+    "curve_residuals",
+    "compiled_residuals",
     "COUNT_WEIGHT",
 ]
 
@@ -319,9 +321,16 @@ def residuals(y: LipParameters, problem: FitProblem) -> Array:
     """The (3T,) weighted residual vector at the unknowns ``y`` (see the module docstring), followed
     by the activation's ``smoothness`` rows when it is fitted (:attr:`FitProblem.num_penalty_rows`); with
     ``problem.blur`` σ > 0 frames, the simulated and target curves are both smoothed over time first
-    (:func:`blur_matrix`: the coarse stage of :func:`fitting.orchestrate.fit`)."""
+    (:func:`blur_matrix`: the coarse stage of :func:`fitting.orchestrate.fit`). Traceable (the
+    Jacobian's JVPs go through it); :func:`compiled_residuals` is the same, compiled in two parts."""
+    return curve_residuals(y, problem, *simulated_curves(problem, y, count=problem.count_weight > 0))
+
+
+@jax.jit
+def curve_residuals(y: LipParameters, problem: FitProblem, times: Array, curves: Array) -> Array:
+    """:func:`residuals` from the simulated curves (:func:`simulated_curves` at ``y`` with the count row
+    when ``problem.count_weight`` > 0): the comparison with the target and the priors' rows."""
     counted = problem.count_weight > 0
-    times, curves = simulated_curves(problem, y, count=counted)
     sim = jax.vmap(lambda c: jnp.interp(problem.t, times, c))(curves)  # (3 or 4, T)
     diff = (sim[:3] - problem.target) * problem.scale[:, None]
     if counted:
@@ -337,3 +346,11 @@ def residuals(y: LipParameters, problem: FitProblem) -> Array:
     if problem.num_profile_rows:
         out.append(profile_penalty(y.glue_profile, problem.profile_smoothness).astype(dtype))
     return jnp.concatenate(out)
+
+
+def compiled_residuals(y: LipParameters, problem: FitProblem) -> Array:
+    """:func:`residuals`, run as two compiled programs: the simulation (:func:`simulated_curves`, the
+    program every other caller of it shares: the fitted and start curves, a window's probe) and the
+    comparison (:func:`curve_residuals`). Compiling ``jax.jit(residuals)`` instead would compile the
+    simulation a second time (measured: 7–9 s on the coarse mouth), once per problem structure."""
+    return curve_residuals(y, problem, *simulated_curves(problem, y, count=problem.count_weight > 0))

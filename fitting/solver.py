@@ -18,19 +18,26 @@ optimistix's loop calls) serves every iteration and every fit of the same proble
 process and, through JAX's persistent cache, in the next; the progress and the counts come from the
 state between steps.
 
-Two savings the compiled loop cannot make, both decided between steps:
+Three savings the compiled loop cannot make, all decided between steps:
 
-* **No Jacobian for a rejected step** (``residuals=``). A step evaluates the residuals at the
-  trial point and linearises there; whether the trial is accepted depends on the residuals only
+* **A step that compiles no simulation** (``jacobian=``). optimistix's Gauss–Newton step evaluates
+  and linearises the residuals at the point its previous step proposed (``state.y_eval``), known
+  before the step runs. So that evaluation can be made outside the step, by the fit's own compiled
+  programs: the residuals, and the residuals with their Jacobian (forward mode), and handed to the
+  step as arguments of a function whose derivative is the given matrix (:func:`given_residuals`).
+  The compiled step then holds only the solver's linear algebra on an (M, P) problem: it compiles in
+  about a second, once per shape for every problem, instead of compiling the simulation and its
+  tangents again inside the step (measured on the coarse mouth with 3 unknowns: the step with the
+  Jacobian inside 16–24 s of compilation, the Jacobian's program alone 7–10 s).
+* **No Jacobian for a rejected step**. Whether a trial is accepted depends on the residuals only
   (the trust region's ratio of actual to predicted reduction, the prediction from the last accepted
   point's Jacobian), and a rejected step keeps the old Jacobian. After a rejection the next trial is
   often rejected too (the trust region shrinking near a minimum), so there the trial point's
-  residuals are computed first by a residuals-only program (one simulation instead of one with P
-  tangents), and the step runs on them with the Jacobian switched off; if that trial is accepted after
-  all, the step is run again with it. The same compiled step serves both (the switch is a traced
-  flag, the residuals an argument: no second simulation compiled into it). The decisions are those of
-  the residuals program, whose float32 rounding can differ from the linearising step's own: on a rugged
-  loss a borderline trial can go the other way (the path, not the method, changes).
+  residuals are computed alone (one simulation instead of one with P tangents) and the step runs on
+  them with a zero Jacobian; if that trial is accepted after all, the step is run again with the
+  Jacobian. The decisions are those of the residuals program, whose float32 rounding can differ
+  from the Jacobian program's own: on a rugged loss a borderline trial can go the other way (the
+  path, not the method, changes).
 * **Giving up a hopeless run** (``give_up``): a caller's test after each step, e.g. a run whose
   loss, after a rejected step, is still many times that of an end already found
   (:func:`fitting.orchestrate.fit`).
@@ -46,12 +53,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
+from jax.flatten_util import ravel_pytree
 
 from jaxlips.lips.parameters import LipParameters
 
 __all__ = [
     "LevenbergMarquardt", "least_squares", "termination_norm", "solve_message", "final_residuals_and_jacobian",
-    "F_TOLERANCE_FACTOR", "CHECKED_OPTIMISTIX",
+    "given_residuals", "F_TOLERANCE_FACTOR", "CHECKED_OPTIMISTIX",
 ]
 
 #: The optimistix versions whose solver state this module reads (``_GaussNewtonState``).
@@ -106,6 +114,20 @@ class _NoAux(eqx.Module):
         return self.fn(y, args), None
 
 
+@jax.custom_jvp
+def given_residuals(y, known):
+    """``known = (r, J)`` → ``r``, with the derivative J (M, P) w.r.t. ``y`` (its leaves flattened in
+    :func:`jax.flatten_util.ravel_pytree` order): residuals and their Jacobian computed elsewhere, in
+    the form optimistix's solvers differentiate (:func:`least_squares` with ``jacobian=``)."""
+    return known[0]
+
+
+@given_residuals.defjvp
+def _given_residuals_jvp(primals, tangents):
+    y, (r, jac) = primals
+    return r, jac @ ravel_pytree(tangents[0])[0].astype(jac.dtype)
+
+
 _OPTIONS = {"jac": "fwd"}  # forward mode: the fit's residual function builds its Jacobian by JVPs
 _TAGS = frozenset()
 
@@ -127,48 +149,64 @@ def _step(solver, fn, y, args, state):
     return new_y, state, done, optx.RESULTS.where(finite, result, optx.RESULTS.nonfinite)
 
 
+_GIVEN = _NoAux(given_residuals)
+
+
 def least_squares(fn: Callable, solver: optx.AbstractLeastSquaresSolver, y0, args=None, *, max_steps: int,
-                  on_step: Callable[[dict], None] | None = None, residuals: Callable | None = None,
+                  on_step: Callable[[dict], None] | None = None, jacobian: Callable | None = None,
                   give_up: Callable[[dict], bool] | None = None) -> optx.Solution:
     """``optimistix.least_squares(fn, solver, y0, args, options={"jac": "fwd"}, max_steps=…,
     throw=False)``, stepped from Python (see the module doc): the same iterates and result.
 
-    ``fn``: a function of module level (or any object whose identity stays the same across fits, so
-    that its compiled step is reused). ``on_step(entry)`` after each step: ``iteration``, ``loss``
-    (½Σr² at the last accepted point), ``step_size`` (the trust region's), ``accepted`` and ``y``
-    (the last accepted point).
+    ``fn(y, args)``: the residuals (M,). Without ``jacobian`` the compiled step evaluates and
+    differentiates it (forward mode), so ``fn`` should be a function of module level (or any object
+    whose identity stays the same across fits, so that its compiled step is reused).
 
-    ``residuals(y, args)``: the residuals alone (a compiled function); with it ``fn`` is called as
-    ``fn(y, (args, with_jacobian, known))``, ``with_jacobian`` a traced bool: when False, ``fn`` must
-    return ``known`` (the residuals at ``y``) and may give any derivative (a trial after a rejected
-    step, see the module doc). ``give_up(entry)``: stop after this step when it returns True (the
-    result stays ``successful``; ``stats["abandoned"]`` says so).
+    ``jacobian(y, args) -> (r, J)``: the residuals and their (M, P) Jacobian w.r.t. ``y`` flattened
+    (a compiled function). With it the step compiles no evaluation of its own: each step is given
+    ``jacobian``'s output at the point it evaluates, or after a rejected step ``fn``'s residuals there
+    and a zero Jacobian (the trial's; if it is accepted after all, the step runs again with
+    ``jacobian``'s). ``fn`` is then called outside the step and may be any compiled function.
+
+    ``on_step(entry)`` after each step: ``iteration``, ``loss`` (½Σr² at the last accepted point),
+    ``step_size`` (the trust region's), ``accepted`` and ``y`` (the last accepted point).
+    ``give_up(entry)``: stop after this step when it returns True (the result stays ``successful``;
+    ``stats["abandoned"]`` says so).
 
     Returns an :class:`optimistix.Solution` with ``stats``: ``num_steps``, ``max_steps``,
-    ``num_jacobians`` (steps that linearised with the Jacobian on), ``num_trials`` (trials on the
-    residuals alone) and ``abandoned``.
+    ``num_jacobians`` (steps that linearised), ``num_trials`` (trials on the residuals alone) and
+    ``abandoned``.
     """
-    fn = _NoAux(fn)
     y0 = jax.tree.map(jnp.asarray, y0)
-    if residuals is not None:
-        r_struct = jax.eval_shape(residuals, y0, args)
-        full = (args, jnp.asarray(True), jnp.zeros(r_struct.shape, r_struct.dtype))
+    if jacobian is not None:
+        r_struct = jax.eval_shape(fn, y0, args)
+        num = ravel_pytree(y0)[0].shape[0]
+        no_jac = jnp.zeros((r_struct.shape[0], num), r_struct.dtype)
+        step_fn = _GIVEN
+
+        def evaluate(y_eval, with_jacobian):
+            return jacobian(y_eval, args) if with_jacobian else (fn(y_eval, args), no_jac)
+
+        state, done, result = _init(solver, step_fn, y0, (jnp.zeros(r_struct.shape, r_struct.dtype), no_jac))
     else:
-        full = args
-    state, done, result = _init(solver, fn, y0, full)
+        step_fn = _NoAux(fn)
+        state, done, result = _init(solver, step_fn, y0, args)
     y, steps, jacobians, trials, abandoned = y0, 0, 0, 0, False
     while steps < max_steps and not bool(done) and result == optx.RESULTS.successful:
-        if residuals is not None and steps > 0 and int(state.num_steps_since_acceptance) > 0:
-            known = residuals(state.y_eval, args)
-            trial = _step(solver, fn, y, (args, jnp.asarray(False), known), state)
-            trials += 1
-            if int(trial[1].num_steps_since_acceptance) == 0:  # accepted after all: linearise there
-                trial = _step(solver, fn, y, full, state)
+        if jacobian is None:
+            y, state, done, result = _step(solver, step_fn, y, args, state)
+            jacobians += 1
+        else:
+            trial = None
+            if steps > 0 and int(state.num_steps_since_acceptance) > 0:  # after a rejection: residuals first
+                trial = _step(solver, step_fn, y, evaluate(state.y_eval, False), state)
+                trials += 1
+                if int(trial[1].num_steps_since_acceptance) == 0:  # accepted after all: linearise there
+                    trial = None
+            if trial is None:
+                trial = _step(solver, step_fn, y, evaluate(state.y_eval, True), state)
                 jacobians += 1
             y, state, done, result = trial
-        else:
-            y, state, done, result = _step(solver, fn, y, full, state)
-            jacobians += 1
         steps += 1
         entry = {"iteration": steps - 1, "loss": 0.5 * float(jnp.sum(state.f_info.residual ** 2)),
                  "step_size": float(state.search_state.step_size),

@@ -83,29 +83,19 @@ def test_levenberg_marquardt_does_not_stop_at_a_good_start():
     np.testing.assert_allclose(values(ours.value), values(truth), atol=2e-3)
 
 
-def _lazy(fn):
-    """``fn(y, (args, with_jacobian, known))`` of ``fn(y, args)`` (the form of ``least_squares(…,
-    residuals=)``): switched off, the residuals given and a wrong derivative (7x)."""
-
-    @jax.custom_jvp
-    def lazy(y, flagged):
-        return fn(y, flagged[0])
-
-    @lazy.defjvp
-    def rule(primals, tangents):
-        y, (args, on, known) = primals
-        out, tan = jax.jvp(lambda v: fn(v, args), (y,), (tangents[0],))
-        return jnp.where(on, out, known), jnp.where(on, tan, 7.0 * tan)
-
-    return lazy
+def _linearised(fn):
+    """``jacobian=`` of ``least_squares`` for ``fn(y, args)``: its residuals and forward-mode Jacobian,
+    compiled outside the solver's step."""
+    return jax.jit(lambda y, args: (fn(y, args), jax.jacfwd(fn)(y, args)))
 
 
 def test_the_python_stepped_solve_takes_optimistix_s_steps():
     """fitting.solver.least_squares steps the same solver from Python (no host callbacks, so its
     compiled step is cached): the same iterates, the same number of steps and result as
     optimistix.least_squares' compiled loop, on a curved problem and on the noise-floor one; one
-    report per step, the loss that of the last accepted point (never rising). With the Jacobian off on
-    the trials after a rejected step: the same iterates again, with fewer Jacobians."""
+    report per step, the loss that of the last accepted point (never rising). With the residuals and
+    Jacobian computed outside the step (``jacobian=``), and the trials after a rejected step run on the
+    residuals alone with a zero Jacobian: the same iterates again, with fewer Jacobians."""
     from fitting.solver import least_squares
 
     t = jnp.linspace(0.0, 1.0, 40)
@@ -129,13 +119,14 @@ def test_the_python_stepped_solve_takes_optimistix_s_steps():
         np.testing.assert_allclose(np.asarray(ours.value), np.asarray(ref.value), rtol=1e-12, atol=1e-12)
         losses = [s["loss"] for s in steps]
         assert all(b <= a + 1e-15 for a, b in zip(losses, losses[1:])), losses
-        # the Jacobian switched off on trials after a rejection (a wrong one then: 7x the true one,
-        # discarded when the trial is rejected, recomputed when it is accepted): the same iterates, on
-        # the noise floor at a tolerance that rejects step after step
+        # the Jacobian given to the step, and a zero one on trials after a rejection (discarded when
+        # the trial is rejected, recomputed when it is accepted; kept, it would stall the next step):
+        # the same iterates, on the noise floor at a tolerance that rejects step after step
         tight = LevenbergMarquardt(rtol=1e-9, atol=1e-9, norm=termination_norm)
         ref = optx.least_squares(fn, tight, y0, args, options=dict(jac="fwd"), max_steps=40, throw=False)
         steps = []
-        lazy = least_squares(_lazy(fn), tight, y0, args, max_steps=40, residuals=jax.jit(fn), on_step=steps.append)
+        lazy = least_squares(jax.jit(fn), tight, y0, args, max_steps=40, jacobian=_linearised(fn),
+                             on_step=steps.append)
         assert lazy.result == ref.result and int(lazy.stats["num_steps"]) == int(ref.stats["num_steps"])
         np.testing.assert_allclose(np.asarray(lazy.value), np.asarray(ref.value), rtol=1e-12, atol=1e-12)
         after = [b["accepted"] for a, b in zip(steps, steps[1:]) if not a["accepted"]]  # steps after a rejection
