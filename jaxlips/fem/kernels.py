@@ -18,16 +18,17 @@ __all__ = ["ElementKernel", "kernel_force", "internal_force", "deformation_gradi
 
 
 class ElementKernel(eqx.Module):
-    """The model's per-element arrays split into separate (E,) vectors.
+    """The model's per-element arrays, arranged for the step.
 
-    Built once per jitted call, outside the time loop, so the step reads independent contiguous
-    buffers: measured 1.8× faster on this CPU than slicing the stacked (8, 3, E) arrays in the step.
+    Built once per jitted call, outside the time loop. The corner node ids are 8 separate (E,)
+    vectors, so that the gather reads independent contiguous buffers: measured 1.8× faster on this
+    CPU than slicing the stacked (8, E) array in the step.
     """
 
     conn: tuple  # 8 × (E,) node ids
     conn_flat: Array  # (8E,) node id of corner a·E + e
-    grad: tuple  # 8 × 3 × (E,)
-    gamma: tuple  # 8 × 4 × (E,)
+    grad: Array  # (8, 3, E) ∂N_a/∂X_j at the centre
+    gamma: Array  # (8, 4, E) hourglass base vectors
     p_scale: Array  # (E,) volume
     k_hg: Array  # (E,) hourglass stiffness κ V a/8 (K + 4μ/3)
     mu: Array
@@ -41,8 +42,8 @@ class ElementKernel(eqx.Module):
         return ElementKernel(
             conn=tuple(model.conn[a] for a in range(8)),
             conn_flat=model.conn.reshape(-1),
-            grad=tuple(tuple(model.grad[a, j] for j in range(3)) for a in range(8)),
-            gamma=tuple(tuple(model.gamma[a, m] for m in range(4)) for a in range(8)),
+            grad=model.grad,
+            gamma=model.gamma,
             p_scale=model.volume,
             k_hg=model.hg_kappa * model.hg_geom * (model.bulk + (4.0 / 3.0) * model.mu),
             mu=model.mu,
@@ -53,54 +54,47 @@ class ElementKernel(eqx.Module):
         )
 
 
-# The kernels below are written as explicit sums of (E,)-vectors rather than broadcast-and-reduce
-# expressions: XLA fuses them into a few vectorised loops over elements (several times faster on
-# CPU), and jax 0.10's YNNPACK reduce fusion miscompiles float32 multiply-then-reduce over a middle
-# axis for large E (results off by O(1); see ``jaxlips/__init__.py`` and
-# tests/fem/test_tled.py::test_float32_matches_float64_on_large_mesh).
+# How the kernels are written, measured on this CPU (coarse and paper mouths, float32 and float64):
+# * the corners are gathered as 24 separate (E,) vectors and stacked to (3, 8, E); the element
+#   forces are assembled from 8 separate (E,) vectors per component (sliced off the stacked result,
+#   concatenated, scattered). Scattering the (3, 8E) reshape of the stacked forces instead made a
+#   force evaluation 3× slower (99 against 33 µs on the coarse mouth).
+# * in between, the sums over the corners, the three gradient directions and the four hourglass
+#   modes are broadcast-multiply-reduce expressions on the stacked arrays. Written out as sums of
+#   (E,) vectors (the previous form) the step was ~1200 operations and its forward-mode Jacobian
+#   program took 12–15 s to compile on the coarse mouth; as reductions 6–7 s, and the step runs as
+#   fast or faster (the residuals 0.39–0.46 → 0.21–0.26 s, their Jacobian 1.5–2.3 → 1.05–1.12 s;
+#   paper mouth 2.29 → 1.74 s and 10.5 → 9.7 s; float64 Jacobian 5.1 → 1.9 s).
+#   jax 0.10's YNNPACK reduce fusion miscompiles float32 multiply-then-reduce over a middle axis
+#   for large E; importing jaxlips turns that fusion off (``jaxlips/__init__.py``;
+#   tests/fem/test_tled.py::test_float32_matches_float64_on_large_mesh).
 
 
-def _corners(k: ElementKernel, u_t: Array) -> list[list[Array]]:
-    """u_e[i][a]: component i of the displacement of corner a of every element, (E,) each."""
-    return [[u_t[i][k.conn[a]] for a in range(8)] for i in range(3)]
+def _corners(k: ElementKernel, u_t: Array) -> Array:
+    """(3, 8, E): component i of the displacement of corner a of every element."""
+    return jnp.stack([jnp.stack([u_t[i][k.conn[a]] for a in range(8)]) for i in range(3)])
 
 
-def _corner_sum(values: list[Array], weights: tuple, col: int) -> Array:
-    """Σ_a values[a] · weights[a][col] over the 8 corners, (E,): written out, no reduction."""
-    acc = values[0] * weights[0][col]
-    for a in range(1, 8):
-        acc = acc + values[a] * weights[a][col]
-    return acc
+def _deformation_gradient(k: ElementKernel, u_e: Array) -> Array:
+    """F (3, 3, E) = I + Σ_a u_a ⊗ ∂N_a/∂X from the corner displacements (3, 8, E)."""
+    eye = jnp.eye(3, dtype=u_e.dtype)[:, :, None]
+    return eye + jnp.sum(u_e[:, :, None, :] * k.grad[None], axis=1)
 
 
-def _deformation_gradient(k: ElementKernel, u_e) -> Array:
-    rows = []
-    for i in range(3):
-        row = [_corner_sum(u_e[i], k.grad, j) for j in range(3)]
-        row[i] = row[i] + 1.0
-        rows.append(jnp.stack(row))
-    return jnp.stack(rows)
+def _hourglass_modes(k: ElementKernel, u_e: Array) -> Array:
+    """(3, 4, E): Σ_a u_a γ_a,m, the displacement's hourglass mode amplitudes."""
+    return jnp.sum(u_e[:, :, None, :] * k.gamma[None], axis=1)
 
 
-def _element_forces(k: ElementKernel, u_e, f_def: Array, scale: Array | None) -> list[list[Array]]:
-    """f[i][a]: component i of the nodal force V · P ∂N_a/∂X + k γ γᵀ u on corner a, (E,) each,
-    times ``scale``. Kept as lists of vectors (not stacked): stacking to (8, E) and flattening made
-    the whole step 2.6× slower on the coarse mouth (measured: 118 vs 45 µs per force evaluation)."""
+def _element_forces(k: ElementKernel, u_e: Array, f_def: Array, scale: Array | None) -> Array:
+    """(3, 8, E): component i of the nodal force V · P ∂N_a/∂X + k γ γᵀ u on corner a, times
+    ``scale``."""
     p = neo_hookean_pk1(f_def, k.mu, k.bulk) * k.p_scale
     k_hg = k.k_hg
     if scale is not None:
         p, k_hg = p * scale, k_hg * scale
-    out = []
-    for i in range(3):
-        modes = [_corner_sum(u_e[i], k.gamma, m) * k_hg for m in range(4)]
-        row = []
-        for a in range(8):
-            f = p[i, 0] * k.grad[a][0] + p[i, 1] * k.grad[a][1] + p[i, 2] * k.grad[a][2]
-            for m in range(4):
-                f = f + k.gamma[a][m] * modes[m]
-            row.append(f)
-        out.append(row)
-    return out
+    modes = _hourglass_modes(k, u_e) * k_hg
+    return jnp.sum(p[:, None, :, :] * k.grad[None], axis=2) + jnp.sum(k.gamma[None] * modes[:, None], axis=2)
 
 
 def _assemble_component(k: ElementKernel, values: list[Array]) -> Array:
@@ -118,7 +112,7 @@ def kernel_force(k: ElementKernel, u_t: Array, element_scale: Array | None = Non
     u_e = _corners(k, u_t)
     f_def = _deformation_gradient(k, u_e)
     fe = _element_forces(k, u_e, f_def, element_scale)
-    return jnp.stack([_assemble_component(k, c) for c in fe]), f_def
+    return jnp.stack([_assemble_component(k, [fe[i, a] for a in range(8)]) for i in range(3)]), f_def
 
 
 def deformation_gradient(model: TLEDModel, u: Float[ArrayLike, "N 3"]) -> Float[Array, "E 3 3"]:
@@ -151,11 +145,7 @@ def strain_energy(model: TLEDModel, u: Float[ArrayLike, "N 3"]) -> Float[Array, 
     j = det3(f_def)
     tr_c = jnp.sum(f_def * f_def, axis=(0, 1))
     psi = 0.5 * k.mu * (j ** (-2.0 / 3.0) * tr_c - 3.0) + 0.5 * k.bulk * (j - 1.0) ** 2
-    hg = 0.0
-    for i in range(3):
-        for m in range(4):
-            mode = _corner_sum(u_e[i], k.gamma, m)
-            hg = hg + mode * mode
+    hg = jnp.sum(_hourglass_modes(k, u_e) ** 2, axis=(0, 1))
     return jnp.sum(k.p_scale * psi + 0.5 * k.k_hg * hg)
 
 
