@@ -55,7 +55,7 @@ def main() -> None:
     problem = whole_clip_problem("single", mesh, target, fps=sv.fps)
     y = unknowns(problem, {**truth, "activation": c})
     _, t_fwd = _timed(jax.jit(residuals), y, problem)
-    _, t_jac = _timed(jax.jit(residuals_and_jacobian), problem, y)
+    _, t_jac = _timed(residuals_and_jacobian, problem, y)
     report = {
         "clip_s": args.seconds, "frames": problem.n_frames, "knots": k, "unknowns": k + 2,
         "forward_s": t_fwd, "jacobian_s": t_jac, "jacobian_over_forward": t_jac / t_fwd,

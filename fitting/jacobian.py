@@ -25,8 +25,11 @@ from .problem import FitProblem, residuals
 __all__ = ["jacobian", "residuals_and_jacobian"]
 
 
+@jax.jit
 def residuals_and_jacobian(problem: FitProblem, y: LipParameters) -> tuple[Array, Array]:
-    """Residuals (3T,) and their Jacobian (3T, P) w.r.t. the flattened unknowns, by forward mode."""
+    """Residuals (3T,) and their Jacobian (3T, P) w.r.t. the flattened unknowns, by forward mode.
+    Compiled as one program per problem structure, the one the fit runs (so a check of the Jacobian
+    and a fit of the same problem compile it once)."""
     flat, unravel = ravel_pytree(y)
     basis = jnp.eye(flat.shape[0], dtype=flat.dtype)
     push = lambda v: jax.jvp(lambda f: residuals(unravel(f), problem), (flat,), (v,))  # noqa: E731
@@ -40,5 +43,6 @@ def residuals_and_jacobian(problem: FitProblem, y: LipParameters) -> tuple[Array
 
 
 def jacobian(problem: FitProblem, y: LipParameters) -> Array:
-    """(3T, P) Jacobian of the residuals w.r.t. the unknowns, by forward mode."""
+    """(3T, P) Jacobian of the residuals w.r.t. the unknowns, by forward mode
+    (:func:`residuals_and_jacobian`'s program)."""
     return residuals_and_jacobian(problem, y)[1]

@@ -122,10 +122,10 @@ def _lm_runs(problem, candidates, solver, max_steps, n_search, progress, history
 _residuals = compiled_residuals  # the residuals alone: the start, the search and LM's trial points
 
 
-@jax.jit
 def _linearised(y, problem):
-    """The residuals and their Jacobian at ``y``: one compiled program per problem structure, outside
-    the solver's step (:func:`fitting.solver.least_squares` with ``jacobian=``)."""
+    """The residuals and their Jacobian at ``y`` (:func:`~fitting.jacobian.residuals_and_jacobian`'s
+    compiled program), outside the solver's step (:func:`fitting.solver.least_squares` with
+    ``jacobian=``)."""
     return residuals_and_jacobian(problem, y)
 
 

@@ -54,7 +54,7 @@ def test_jacobian_of_the_profile_and_count_rows_matches_central_differences(prob
     y = unknowns(problem, {"glue_strength": 0.08, "evaporation_rate": 100.0,
                            "glue_profile": jnp.asarray([0.1, 0.3, 0.2, -0.1])})
     theta, unravel = ravel_pytree(y)
-    jac = np.asarray(jax.jit(jacobian)(problem, y))
+    jac = np.asarray(jacobian(problem, y))
     assert jac.shape == (problem.num_residuals, 2 + N) and np.all(np.isfinite(jac))
     T = problem.t.shape[0]
     assert np.linalg.norm(jac[3 * T:4 * T]) > 0  # the count rows see the glue

@@ -66,7 +66,7 @@ def test_full_residual_jacobian_matches_central_differences(problem4):
     y = unknowns(problem4, {"glue_strength": 0.08, "evaporation_rate": 100.0, "onset": 0.0123,
                             "muscle_gain": float(problem4.scene.muscles.gain)})
     theta, unravel = ravel_pytree(y)
-    jac = np.asarray(jax.jit(jacobian)(problem4, y))
+    jac = np.asarray(jacobian(problem4, y))
     assert jac.shape == (problem4.num_residuals, 4) and np.all(np.isfinite(jac))
     f = compiled_residuals
     for j, name in enumerate(problem4.names):
@@ -91,7 +91,7 @@ def test_batched_tangents_give_the_columns_of_single_jvps(problem4, mesh):
     unknown, in ``problem.names`` order (the order of the pytree's flattening). (On the problem of the
     central-difference test: its compiled Jacobian is reused.)"""
     y = unknowns(problem4, _start4(problem4, onset=float(problem4.scene.muscles.onset)))  # the scene's values
-    a = np.asarray(jax.jit(jacobian)(problem4, y))
+    a = np.asarray(jacobian(problem4, y))
     assert a.shape == (problem4.num_residuals, 4)
     flat, unravel = ravel_pytree(y)
     column = jax.jit(lambda v: jax.jvp(lambda f: residuals(unravel(f), problem4), (flat,), (v,))[1])  # one compile
@@ -100,7 +100,7 @@ def test_batched_tangents_give_the_columns_of_single_jvps(problem4, mesh):
         np.testing.assert_allclose(a[:, j], np.asarray(col), rtol=1e-9, atol=1e-12 * np.abs(a).max())
     # one parameter: a plain JVP (no batch of one), the same column
     single = _made_up_problem(mesh, ("muscle_gain",))
-    c = np.asarray(jax.jit(jacobian)(single, unknowns(single, {"muscle_gain": float(problem4.scene.muscles.gain)})))
+    c = np.asarray(jacobian(single, unknowns(single, {"muscle_gain": float(problem4.scene.muscles.gain)})))
     assert c.shape == (problem4.num_residuals, 1)
     np.testing.assert_allclose(c[:, 0], a[:, 3], rtol=1e-9, atol=1e-12 * np.abs(a).max())
 
@@ -116,7 +116,7 @@ def test_fit_result_residuals_and_stderr_are_those_at_the_fitted_values(problem4
     y = unknowns(problem4, r.values)
     assert abs(r.values["evaporation_rate"] - 60.0) > 1e-6  # θ moved
     np.testing.assert_allclose(r.residuals, np.asarray(compiled_residuals(y, problem4)), rtol=1e-7, atol=1e-10)
-    jac = np.asarray(jax.jit(jacobian)(problem4, y))
+    jac = np.asarray(jacobian(problem4, y))
     se = np.sqrt(np.diag(covariance(jac, r.residuals, method=r.stderr_method, blocks=3)))
     positive = {"glue_strength", "evaporation_rate", "muscle_gain"}  # log-fitted: relative errors
     np.testing.assert_allclose([r.stderr[n] / (r.values[n] if n in positive else 1.0) for n in problem4.names], se,
