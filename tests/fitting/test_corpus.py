@@ -94,7 +94,8 @@ def _fit_many_killing_a_worker(client, clips, out):
 
 def test_corpus_with_a_killed_worker_then_reruns(clips, client, tmp_path):
     """3 clips (2 good, 1 unreadable) on 2 workers, one worker killed mid-fit: 3 rows, both good clips
-    complete; a rerun after completion submits nothing; after an interruption, only the missing clip."""
+    complete; a rerun after completion submits nothing; after an interruption, only the clip whose
+    result is missing."""
     good, bad = clips
     out = tmp_path / "corpus"
     rows = _fit_many_killing_a_worker(client, good + [bad], out)
@@ -124,9 +125,10 @@ def test_corpus_with_a_killed_worker_then_reruns(clips, client, tmp_path):
     assert [r["status"] for r in again] == ["done", "done", "failed"]
     assert [r["glue_strength"] for r in again[:2]] == [r["glue_strength"] for r in rows[:2]]
 
-    # after an interruption (one clip's result missing) a rerun fits only that clip
-    stamp = (out / "speaker0" / "params.json").stat().st_mtime_ns
-    for f in (out / "speaker1").iterdir():
+    # after an interruption (one clip's result missing: here the unreadable clip's, which is quick to
+    # redo) a rerun submits only that clip, and leaves the complete ones as they are
+    stamps = {c: (out / c / "params.json").stat().st_mtime_ns for c in ("speaker0", "speaker1")}
+    for f in (out / "broken").iterdir():
         f.unlink()
     submitted = []
 
@@ -139,9 +141,10 @@ def test_corpus_with_a_killed_worker_then_reruns(clips, client, tmp_path):
         third = fit_many(good + [bad], out, client=client, progress=False, **OPTIONS)
     finally:
         client.submit = submit
-    assert submitted == [good[1]]
-    assert [r["status"] for r in third] == ["done", "fitted", "failed"]
-    assert (out / "speaker0" / "params.json").stat().st_mtime_ns == stamp
+    assert submitted == [bad]
+    assert [r["status"] for r in third] == ["done", "done", "failed"]
+    assert (out / "broken" / "failed.json").is_file()
+    assert {c: (out / c / "params.json").stat().st_mtime_ns for c in stamps} == stamps
 
 
 def test_ctrl_c_leaves_only_complete_results(clips, client, tmp_path, monkeypatch):
