@@ -134,7 +134,10 @@ def _linearised(y, problem):
 #: 28x the best refined to 46x the winner's loss in 6 steps, a fifth of the fit's steps). For the same
 #: reason a coarse run is given up once, after a rejected step, its loss is above this factor times an
 #: end found before it: it would not be refined (on the (0.12, 60 /s) recovery clip the second and third
-#: runs spent 6 and 9 of their 12 and 16 steps at 18x and 75x the first run's end).
+#: runs spent 6 and 9 of their 12 and 16 steps at 18x and 75x the first run's end). The fine stage
+#: refines the coarse ends best first and gives up a run the same way: LM's loss only falls, and a run
+#: whose trust region shrinks at 10x an end already refined is in another basin (on the same clip a
+#: fine run from the second coarse end took 16 steps to end at 17.5x the first fine end).
 FINE_STAGE_RATIO = 10.0
 
 
@@ -248,12 +251,13 @@ def fit(
         if progress is True:
             print("  fine stage: the curves as measured, from each end of the coarse stage", file=sys.stderr, flush=True)
         best_coarse = min(r["loss"] for r in coarse_runs)
-        kept = [r for r in coarse_runs if r["loss"] <= FINE_STAGE_RATIO * best_coarse]
+        # the best coarse end first, so that a later run far above its end is given up early
+        kept = sorted((r for r in coarse_runs if r["loss"] <= FINE_STAGE_RATIO * best_coarse), key=lambda r: r["loss"])
         if progress is True and len(kept) < len(coarse_runs):
             print(f"  ({len(coarse_runs) - len(kept)} coarse end(s) above {FINE_STAGE_RATIO:g}x the best coarse loss: "
                   "not refined)", file=sys.stderr, flush=True)
         fine_runs = _lm_runs(problem, [(r["y"], r["loss"]) for r in kept], solver, max_steps, 0, progress,
-                             history_of, on_step, label="its loss in the coarse stage")
+                             history_of, on_step, label="its loss in the coarse stage", give_up_ratio=FINE_STAGE_RATIO)
         for f in fine_runs:
             c = kept[f["index"]]  # the coarse run it refines
             f["index"] = c["index"]
