@@ -14,8 +14,8 @@ compiled loop: the fit reports each iteration and counts simulations, which insi
 takes host callbacks, and JAX writes no persistent compilation-cache entry for a program with a host
 callback; the loop was also compiled again for every fit, its callbacks being new closures. Stepped
 from Python, one compiled step (``solver.step`` and ``solver.terminate``, the same methods
-optimistix's loop calls) serves every iteration and every fit of the same problem structure, in this
-process and, through JAX's persistent cache, in the next; the progress and the counts come from the
+optimistix's loop calls) serves every iteration and every fit of the same problem structure (with
+``jacobian=``: of the same numbers of residuals and unknowns), in this process and, through JAX's persistent cache, in the next; the progress and the counts come from the
 state between steps.
 
 Three savings the compiled loop cannot make, all decided between steps:
