@@ -37,7 +37,6 @@ _LAZY = {
     "fit_scene": "problem",
     "make_problem": "problem",
     "residuals": "problem",
-    "compiled_residuals": "problem",
     "simulated_curves": "problem",
     "unknowns": "problem",
     "values_of": "problem",

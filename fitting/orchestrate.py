@@ -38,7 +38,7 @@ from jaxlips.lips.parameters import PARAMETER_INFO, base_name, flat_names
 from .covariance import DEFAULT_METHOD, METHODS, standard_errors
 from .errors import FitError
 from .jacobian import residuals_and_jacobian
-from .problem import FitProblem, compiled_residuals, simulated_curves, start_values, unknowns, values_of
+from .problem import FitProblem, residuals, simulated_curves, start_values, unknowns, values_of
 from .result import FitResult
 from .search import search_candidates
 from .solver import LevenbergMarquardt, final_residuals_and_jacobian, least_squares, solve_message, termination_norm
@@ -96,7 +96,7 @@ def _lm_runs(problem, candidates, solver, max_steps, n_search, progress, history
             pars = _brief(values_of(y_start))
             print(f"  Levenberg-Marquardt from start {k + 1}/{len(candidates)} ({label} {start_loss:.6e}): {pars}",
                   file=sys.stderr, flush=True)
-        sol = least_squares(compiled_residuals, solver, y_start, problem, max_steps=max_steps, on_step=on_step,
+        sol = least_squares(residuals, solver, y_start, problem, max_steps=max_steps, on_step=on_step,
                             jacobian=_linearised,
                             give_up=lambda e: not e["accepted"] and e["loss"] > bound)  # noqa: B023 (used in this pass)
         if sol.stats["abandoned"] and progress is True:
@@ -117,9 +117,6 @@ def _lm_runs(problem, candidates, solver, max_steps, n_search, progress, history
     if not runs:
         raise FitError("the fit diverged from every start (parameters or residuals became non-finite)")
     return runs
-
-
-_residuals = compiled_residuals  # the residuals alone: the start, the search and LM's trial points
 
 
 def _linearised(y, problem):
@@ -219,7 +216,7 @@ def fit(
 
     solver = LevenbergMarquardt(rtol=rtol, atol=atol, norm=termination_norm)
     t0 = time.perf_counter()
-    start_res = np.asarray(_residuals(y0, problem))
+    start_res = np.asarray(residuals(y0, problem))
     if not np.all(np.isfinite(start_res)):
         raise FitError("the simulation at the start values produced NaN/inf; choose other start values")
     coarse = (dataclasses.replace(problem, blur=jnp.asarray(blur, problem.scene.dtype)) if search and blur > 0
@@ -227,7 +224,7 @@ def fit(
     if coarse is problem:
         known = 0.5 * float(np.sum(start_res.astype(np.float64) ** 2))  # θ0 ran already: not again
     else:
-        known = 0.5 * float(np.sum(np.asarray(_residuals(y0, coarse), np.float64) ** 2))
+        known = 0.5 * float(np.sum(np.asarray(residuals(y0, coarse), np.float64) ** 2))
     candidates, n_search = [(y0, known)], 0
     if search:
         def search_progress(i, n, loss):

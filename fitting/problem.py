@@ -73,7 +73,6 @@ __all__ = [
     "simulated_curves",
     "residuals",
     "curve_residuals",
-    "compiled_residuals",
     "COUNT_WEIGHT",
 ]
 
@@ -321,8 +320,13 @@ def residuals(y: LipParameters, problem: FitProblem) -> Array:
     """The (3T,) weighted residual vector at the unknowns ``y`` (see the module docstring), followed
     by the activation's ``smoothness`` rows when it is fitted (:attr:`FitProblem.num_penalty_rows`); with
     ``problem.blur`` σ > 0 frames, the simulated and target curves are both smoothed over time first
-    (:func:`blur_matrix`: the coarse stage of :func:`fitting.orchestrate.fit`). Traceable (the
-    Jacobian's JVPs go through it); :func:`compiled_residuals` is the same, compiled in two parts."""
+    (:func:`blur_matrix`: the coarse stage of :func:`fitting.orchestrate.fit`).
+
+    Called as it is, it runs two compiled programs: the simulation (:func:`simulated_curves`, the
+    program every other caller of it shares: the fitted and start curves, a window's probe) and the
+    comparison (:func:`curve_residuals`); under a transformation (the Jacobian's JVPs, a vmap) both are
+    traced into the caller's program. Compiling ``jax.jit(residuals)`` instead would compile the
+    simulation a second time (measured: 7–9 s on the coarse mouth), once per problem structure."""
     return curve_residuals(y, problem, *simulated_curves(problem, y, count=problem.count_weight > 0))
 
 
@@ -346,11 +350,3 @@ def curve_residuals(y: LipParameters, problem: FitProblem, times: Array, curves:
     if problem.num_profile_rows:
         out.append(profile_penalty(y.glue_profile, problem.profile_smoothness).astype(dtype))
     return jnp.concatenate(out)
-
-
-def compiled_residuals(y: LipParameters, problem: FitProblem) -> Array:
-    """:func:`residuals`, run as two compiled programs: the simulation (:func:`simulated_curves`, the
-    program every other caller of it shares: the fitted and start curves, a window's probe) and the
-    comparison (:func:`curve_residuals`). Compiling ``jax.jit(residuals)`` instead would compile the
-    simulation a second time (measured: 7–9 s on the coarse mouth), once per problem structure."""
-    return curve_residuals(y, problem, *simulated_curves(problem, y, count=problem.count_weight > 0))

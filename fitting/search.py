@@ -9,7 +9,7 @@ from jax.flatten_util import ravel_pytree
 
 from jaxlips.lips.parameters import PARAMETER_INFO
 
-from .problem import FitProblem, compiled_residuals, residuals
+from .problem import FitProblem, residuals
 
 __all__ = ["search_start", "search_candidates", "batched_by_default", "SEARCH_LEVELS", "SEARCHED", "DISTINCT"]
 
@@ -76,7 +76,7 @@ def search_candidates(problem: FitProblem, y0, levels=SEARCH_LEVELS, searched=SE
     idx = [i for i, n in enumerate(problem.names) if n in searched and PARAMETER_INFO[n].positive]
     if not idx or not levels:
         return [], 0
-    res = compiled_residuals
+    res = residuals  # the simulation's compiled program and the comparison's (see residuals)
     batched = batched_by_default() if batched is None else bool(batched)
     best = np.asarray(theta0, dtype=np.float64)
     best_loss, n_sims = start_loss, 0

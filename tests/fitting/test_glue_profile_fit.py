@@ -10,7 +10,7 @@ from jax.flatten_util import ravel_pytree
 
 from fitting import Target, make_problem, unknowns
 from fitting.jacobian import jacobian
-from fitting.problem import COUNT_WEIGHT, compiled_residuals
+from fitting.problem import COUNT_WEIGHT, residuals
 from jaxlips.lips.glue_profile import PROFILE_SMOOTHNESS
 from jaxlips.lips.mesh import mouth_mesh
 from jaxlips.lips.presets import scenario_scene
@@ -39,7 +39,7 @@ def test_rows_are_metrics_count_then_the_profile_prior(problem):
     assert problem.num_blocks == 4 and problem.num_penalty_rows == (N - 2) + 1
     c = jnp.asarray([0.3, -0.1, 0.2, 0.5])
     y = unknowns(problem, {"glue_strength": 0.08, "evaporation_rate": 100.0, "glue_profile": c})
-    r = np.asarray(compiled_residuals(y, problem))
+    r = np.asarray(residuals(y, problem))
     assert r.shape == (problem.num_residuals,) == (4 * T + N - 1,)
     np.testing.assert_allclose(r[-1], float(jnp.mean(c)), rtol=1e-12)
     np.testing.assert_allclose(r[4 * T:-1], PROFILE_SMOOTHNESS * np.asarray(c[:-2] - 2 * c[1:-1] + c[2:]), rtol=1e-12)
@@ -58,7 +58,7 @@ def test_jacobian_of_the_profile_and_count_rows_matches_central_differences(prob
     assert jac.shape == (problem.num_residuals, 2 + N) and np.all(np.isfinite(jac))
     T = problem.t.shape[0]
     assert np.linalg.norm(jac[3 * T:4 * T]) > 0  # the count rows see the glue
-    f = compiled_residuals
+    f = residuals
     for j in range(2 + N):
         errors = []
         for h in (1e-6, 1e-7):

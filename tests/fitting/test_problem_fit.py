@@ -11,7 +11,7 @@ import pytest
 from jax.flatten_util import ravel_pytree
 
 import fitting
-from fitting import FitError, Target, compiled_residuals, make_problem, residuals, unknowns
+from fitting import FitError, Target, make_problem, residuals, unknowns
 from fitting.covariance import covariance
 from fitting.jacobian import jacobian
 from jaxlips import LipParameters, mouth_mesh, scenario_scene, simulate
@@ -68,7 +68,7 @@ def test_full_residual_jacobian_matches_central_differences(problem4):
     theta, unravel = ravel_pytree(y)
     jac = np.asarray(jacobian(problem4, y))
     assert jac.shape == (problem4.num_residuals, 4) and np.all(np.isfinite(jac))
-    f = compiled_residuals
+    f = residuals
     for j, name in enumerate(problem4.names):
         errors = []
         for h in STEPS[name]:
@@ -115,7 +115,7 @@ def test_fit_result_residuals_and_stderr_are_those_at_the_fitted_values(problem4
     r = fit(problem4, _start4(problem4, evaporation_rate=60.0), max_steps=2, search=False, progress=False)
     y = unknowns(problem4, r.values)
     assert abs(r.values["evaporation_rate"] - 60.0) > 1e-6  # θ moved
-    np.testing.assert_allclose(r.residuals, np.asarray(compiled_residuals(y, problem4)), rtol=1e-7, atol=1e-10)
+    np.testing.assert_allclose(r.residuals, np.asarray(residuals(y, problem4)), rtol=1e-7, atol=1e-10)
     jac = np.asarray(jacobian(problem4, y))
     se = np.sqrt(np.diag(covariance(jac, r.residuals, method=r.stderr_method, blocks=3)))
     positive = {"glue_strength", "evaporation_rate", "muscle_gain"}  # log-fitted: relative errors
@@ -290,8 +290,8 @@ def test_a_window_late_in_a_clip_is_simulated_on_the_clips_clock(mesh):
     start = {"evaporation_rate": 100.0, "onset": 0.2, "muscle_gain": 80.0}
     whole, late = make_problem(scene, target, names), make_problem(scene, target, names, origin=0.1)
     assert whole.n_frames == 17 and late.n_frames == 14 and float(late.scene.time_origin) == pytest.approx(0.1)
-    r_whole = np.asarray(compiled_residuals(unknowns(whole, start), whole))
-    r_late = np.asarray(compiled_residuals(unknowns(late, start), late))
+    r_whole = np.asarray(residuals(unknowns(whole, start), whole))
+    r_late = np.asarray(residuals(unknowns(late, start), late))
     assert np.abs(r_whole).max() > 0.1  # the lips open in the window
     np.testing.assert_allclose(r_late, r_whole, atol=1e-6)
     with pytest.raises(FitError, match="must start at or before the first frame"):

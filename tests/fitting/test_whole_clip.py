@@ -14,7 +14,7 @@ from fitting.clip import (
 )
 from fitting.covariance import covariance
 from fitting.errors import FitError
-from fitting.problem import compiled_residuals
+from fitting.problem import residuals
 from fitting.target import Target
 from jaxlips import mouth_mesh
 from jaxlips.lips.activation import second_differences
@@ -64,7 +64,7 @@ def test_array_parameters_are_named_by_element_and_round_trip(target):
     with pytest.raises(FitError, match="shape"):
         unknowns(problem, {"glue_strength": 0.1, "evaporation_rate": 50.0, "activation": c[:-1]})
     # the smoothness rows: ω·Δ²c after the 3T data rows
-    r = np.asarray(compiled_residuals(y, problem))
+    r = np.asarray(residuals(y, problem))
     assert problem.num_penalty_rows == k - 2 and r.shape == (3 * len(target.t) + k - 2,)
     np.testing.assert_allclose(r[-(k - 2):], 0.3 * np.asarray(second_differences(jnp.asarray(c))), atol=1e-6)
 
