@@ -76,7 +76,6 @@ def search_candidates(problem: FitProblem, y0, levels=SEARCH_LEVELS, searched=SE
     idx = [i for i, n in enumerate(problem.names) if n in searched and PARAMETER_INFO[n].positive]
     if not idx or not levels:
         return [], 0
-    res = residuals  # the simulation's compiled program and the comparison's (see residuals)
     batched = batched_by_default() if batched is None else bool(batched)
     best = np.asarray(theta0, dtype=np.float64)
     best_loss, n_sims = start_loss, 0
@@ -100,7 +99,7 @@ def search_candidates(problem: FitProblem, y0, levels=SEARCH_LEVELS, searched=SE
             if batched:
                 r = rs[k]
             else:
-                r = np.asarray(res(unravel(jnp.asarray(pt, theta0.dtype)), problem), dtype=np.float64)
+                r = np.asarray(residuals(unravel(jnp.asarray(pt, theta0.dtype)), problem), dtype=np.float64)
             losses[k] = 0.5 * np.sum(r**2) if np.all(np.isfinite(r)) else np.inf
             n_sims += 1
             if progress is not None:
