@@ -7,8 +7,10 @@ lumped masses, Δt = 1e-5 s), side by side in one run.
 1. Speed: 1 s of ``single`` (hard switch, float32, 60 fps) at paper resolution, new against reference,
    each timed on a second, compiled call; the ratio is the figure.
 2. Agreement (float64, each preset, each resolution, ``--duration`` s): with the hard switch, the zipper
-   order, the largest break-frame difference per saliva element and the opening counts; with the smooth
-   damage, the largest per-frame difference of the soft curves (width, height over W; area over W²).
+   order (pairs of elements broken in opposite order), the largest break-frame difference per saliva
+   element and the frames with two openings; with the smooth damage, the largest per-frame difference
+   of the soft curves (width, height over W; area over W²). ``--reference-at 2e-5`` adds the reference
+   against itself at twice its step; ``--break-filter-time 0`` runs both on the raw stretch.
 3. The stable step (power iteration, :func:`jaxlips.lips.timestep.stable_time_step`) of each scene.
 
 ``--timing-resolution``/``--timing-duration`` (default paper, 1 s) size the speed run (a quick check:
@@ -29,11 +31,11 @@ jax.config.update("jax_enable_x64", True)
 
 from fitting import soft_curves  # noqa: E402
 from jaxlips import count_openings, mouth_mesh, open_segments, scenario_scene, simulate, stable_time_step  # noqa: E402
-from jaxlips.lips.presets import broken_time  # noqa: E402
+from jaxlips.lips.presets import broken_time, zipper_inversions  # noqa: E402
 
 
-def _run(name, mesh, formulation, hard, duration, dtype=jnp.float64):
-    scene, _ = scenario_scene(name, mesh, dtype=dtype, formulation=formulation, hard=hard)
+def _run(name, mesh, formulation, hard, duration, dtype=jnp.float64, **kw):
+    scene, _ = scenario_scene(name, mesh, dtype=dtype, formulation=formulation, hard=hard, **kw)
     traj = simulate(scene, duration)
     return scene, traj
 
@@ -53,37 +55,43 @@ def timing(resolution: str, duration: float = 1.0) -> None:
     print(f"  -> reference / scaled = {walls['reference'] / walls['scaled']:.1f}x", flush=True)
 
 
-def agreement(resolution: str, duration: float) -> None:
+def agreement(resolution: str, duration: float, variants, filter_time) -> None:
+    """Each preset, hard switch and smooth damage, the reference against each variant
+    ((label, formulation, dt_max) rows: the scaled formulation at its default step, and optionally the
+    reference at another step, its own convergence)."""
     mesh = mouth_mesh(resolution)
+    kw = {} if filter_time is None else {"break_filter_time": filter_time}
     for name in ("nonsticky", "single", "double"):
-        hard = {}
-        for form in ("reference", "scaled"):
-            scene, traj = _run(name, mesh, form, True, duration)
+        runs = {}
+        for label, form, dt_max in [("reference", "reference", None), *variants]:
+            extra = dict(kw, **({} if dt_max is None else {"dt_max": dt_max}))
+            scene, traj = _run(name, mesh, form, True, duration, **extra)
             frame, _ = broken_time(np.asarray(traj.damage), np.asarray(traj.time))
             counts = count_openings(open_segments(scene, np.asarray(traj.gap), np.asarray(traj.damage)))
-            hard[form] = (frame, counts, scene)
-        (fr, cr, sr), (fs, cs, ss) = hard["reference"], hard["scaled"]
-        order_same = np.array_equal(np.argsort(fr, kind="stable"), np.argsort(fs, kind="stable"))
-        two_r = np.flatnonzero(cr == 2)
-        two_s = np.flatnonzero(cs == 2)
-        smooth = {}
-        for form in ("reference", "scaled"):
-            scene, traj = _run(name, mesh, form, False, duration)
-            smooth[form] = soft_curves(mesh, *traj.with_rest())
-        a, b = smooth["reference"], smooth["scaled"]
-        print(
-            f"  {resolution} {name}: dt {sr.dt:.3g} vs {ss.dt:.4g} s | hard: zipper order same {order_same}, "
-            f"max break-frame diff {int(np.abs(fr - fs).max())}, frames with two openings ref {two_r.tolist()} "
-            f"new {two_s.tolist()} | smooth: max |dW| {np.abs(a.width - b.width).max():.4f}, "
-            f"|dH| {np.abs(a.height - b.height).max():.4f}, |dA| {np.abs(a.area - b.area).max():.5f}",
-            flush=True,
-        )
+            scene_s, traj_s = _run(name, mesh, form, False, duration, **extra)
+            runs[label] = (scene, frame, counts, soft_curves(mesh, *traj_s.with_rest()))
+        sr, fr, cr, a = runs["reference"]
+        two = lambda c: [int(np.flatnonzero(c == 2)[0]), int(np.flatnonzero(c == 2)[-1])] if (c == 2).any() else []  # noqa: E731
+        for label, *_ in variants:
+            ss, fs, cs, b = runs[label]
+            print(
+                f"  {resolution} {name} {label}: dt {sr.dt:.3g} vs {ss.dt:.4g} s | hard: same broken "
+                f"{np.array_equal(fr >= 0, fs >= 0)}, order inversions {zipper_inversions(fr, fs)}, max break-frame "
+                f"diff {int(np.abs(fr - fs).max())}, two openings (first, last frame) ref {two(cr)} new {two(cs)} | "
+                f"smooth: max |dW| {np.abs(a.width - b.width).max():.4f}, |dH| {np.abs(a.height - b.height).max():.4f}, "
+                f"|dA| {np.abs(a.area - b.area).max():.5f}",
+                flush=True,
+            )
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--resolutions", default="coarse,paper")
-    ap.add_argument("--duration", type=float, default=0.5)
+    ap.add_argument("--duration", type=float, default=0.85, help="agreement runs (s): double merges at ~0.75 s")
+    ap.add_argument("--reference-at", type=float, default=None,
+                    help="also compare the reference with itself at this step (s), e.g. 2e-5: its own convergence")
+    ap.add_argument("--break-filter-time", type=float, default=None,
+                    help="the stretch filter T_f (s) of both formulations (default: the model's; 0 = raw)")
     ap.add_argument("--timing-only", action="store_true")
     ap.add_argument("--timing-resolution", default="paper")
     ap.add_argument("--timing-duration", type=float, default=1.0)
@@ -98,8 +106,11 @@ def main() -> None:
             scene, _ = scenario_scene("single", mouth_mesh(res), dtype=jnp.float64, formulation=form)
             print(f"  {res} {form}: dt {scene.dt:.4g} s, stable {stable_time_step(scene):.3g} s", flush=True)
     print(f"agreement over {args.duration} s (float64):", flush=True)
+    variants = [("scaled", "scaled", None)]
+    if args.reference_at:
+        variants.append((f"reference@{args.reference_at:g}", "reference", args.reference_at))
     for res in args.resolutions.split(","):
-        agreement(res, args.duration)
+        agreement(res, args.duration, variants, args.break_filter_time)
 
 
 if __name__ == "__main__":

@@ -59,7 +59,7 @@ def add_fit_options(p: argparse.ArgumentParser, *, corpus: bool = False) -> None
     p.add_argument("--rise", type=float, default=None,
                    help="muscle activation ramp (s; default 1.0, the presets' ramp)")
     p.add_argument("--dt-max", type=float, default=None,
-                   help="largest time step (s; default the mesh's, set by its tissue: coarse 1.9e-4, medium "
+                   help="largest time step (s; default the mesh's, set by its tissue: coarse 2.05e-4, medium "
                         "1.25e-4, paper 1.02e-4)")
     p.add_argument("--no-search", action="store_true", help="start LM at the start values (no grid search first)")
     p.add_argument("--starts", type=int, default=3,

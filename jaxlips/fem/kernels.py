@@ -14,7 +14,7 @@ from jaxtyping import Array, ArrayLike, Float
 from jaxlips.fem.materials import det3, neo_hookean_pk1
 from jaxlips.fem.model import TLEDModel
 
-__all__ = ["ElementKernel", "kernel_force", "internal_force", "deformation_gradient", "strain_energy", "lumped_mass"]
+__all__ = ["ElementKernel", "kernel_force", "kernel_force_with", "internal_force", "deformation_gradient", "strain_energy", "lumped_mass"]
 
 
 class ElementKernel(eqx.Module):
@@ -113,6 +113,17 @@ def kernel_force(k: ElementKernel, u_t: Array, element_scale: Array | None = Non
     f_def = _deformation_gradient(k, u_e)
     fe = _element_forces(k, u_e, f_def, element_scale)
     return jnp.stack([_assemble_component(k, [fe[i, a] for a in range(8)]) for i in range(3)]), f_def
+
+
+def kernel_force_with(k: ElementKernel, u_t: Array, scale_of) -> tuple[Array, Array, object]:
+    """:func:`kernel_force` whose element scale depends on the deformation it is applied to:
+    ``scale_of(F) -> (scale (E,), extra)`` is called with the deformation gradients (3, 3, E) at
+    ``u_t`` (a damage updated from the stretch of this very step); returns (force, F, extra)."""
+    u_e = _corners(k, u_t)
+    f_def = _deformation_gradient(k, u_e)
+    scale, extra = scale_of(f_def)
+    fe = _element_forces(k, u_e, f_def, scale)
+    return jnp.stack([_assemble_component(k, [fe[i, a] for a in range(8)]) for i in range(3)]), f_def, extra
 
 
 def deformation_gradient(model: TLEDModel, u: Float[ArrayLike, "N 3"]) -> Float[Array, "E 3 3"]:

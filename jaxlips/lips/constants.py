@@ -19,6 +19,7 @@ __all__ = [
     "PATCH_WIDTH",
     "DEFAULT_LAMBDA_MAX",
     "DEFAULT_TAU",
+    "BREAK_FILTER_TIME",
     "VISIBLE_GAP",
 ]
 
@@ -41,6 +42,11 @@ DEFAULT_LAMBDA_MAX = 1.8
 #: Damage temperature τ (stretch units), the smallest at which forward-mode derivatives through the
 #: breaking agree with central differences to ≤ 1e-4 (:mod:`jaxlips.lips.scene`).
 DEFAULT_TAU = 0.03
+#: T_f (s): the saliva breaks on its stretch low-pass filtered over this time (first order), not on
+#: the stretch of each step (:mod:`jaxlips.lips.saliva`): long against the layer's thickness
+#: vibration (a period of ~1.2 ms at the coarse mesh's default step, ≤ 0.1 ms in the reference), short
+#: against a frame (16.7 ms at 60 fps).
+BREAK_FILTER_TIME = 3e-3
 #: The smallest gap between the lips (m) a camera and the analysis' median blur resolve: the soft
 #: metrics' visibility threshold (:mod:`jaxlips.render.profile`) and the state's "open" test
 #: (:mod:`jaxlips.lips.openings`).

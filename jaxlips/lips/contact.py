@@ -15,7 +15,7 @@ saliva is intact or the row is tissue: those resist compression themselves, and 
 never close, are unchanged). k_p = CONTACT_FRACTION · m_red,p/Δt² with m_red the pair's reduced
 lumped mass, so the contact mode stays at ωΔt ≤ √CONTACT_FRACTION = 0.5 at any step (an explicit
 code's penalty; the penetration under an acceleration a is ≈ aΔt²/CONTACT_FRACTION: 80 m/s² at the
-coarse step 1.9e-4 s gives 12 µm, 4 % of the film). δ = SMOOTHING · film thickness.
+coarse step 2.03e-4 s gives 13 µm, 4 % of the film). δ = SMOOTHING · film thickness.
 
 **Re-forming** (ours: Leach & Maddock model only breaking; Barrielle & Stoiber's sticky springs
 re-attach at random; this is deterministic and differentiable). What heals is the damage d_e of a

@@ -4,11 +4,11 @@ Presets (:data:`SCENARIOS`):
 
 * ``nonsticky`` — no glue: the saliva layer starts broken, the lips part along the whole width at once;
 * ``single`` — uniform glue g = 0.08: the opening starts at the centre and zippers to the corners;
-* ``double`` — glue 0.08 with 0.3 on the central elements (a 4 mm patch) and a two-stage muscle
+* ``double`` — glue 0.08 with 0.24 on the central elements (a 4 mm patch) and a two-stage muscle
   activation (:data:`DOUBLE_ACTIVATION`): two openings either side of a stuck central bridge, which
   holds until the muscles pull harder and then breaks, and they merge (the paper: about frame 45 at
-  60 fps; ours one opening from frame 46 on the coarse mesh, 44 on the medium, 43 on the paper
-  mesh, frame 1 at 1/60 s);
+  60 fps; ours one opening from frame 45 on the coarse mesh and 43 on the paper mesh, frame 1 at
+  1/60 s; the medium mesh's corners open apart from frame 45);
 * ``speech`` — uniform glue 0.08, evaporation 20 /s, and a muscle activation over 3 s with three
   syllables (:data:`SPEECH_ACTIVATION`): the mouth opens, closes, the saliva re-forms
   (:mod:`jaxlips.lips.contact`) and the next opening zips from the centre again, drier each time.
@@ -33,7 +33,7 @@ from jaxlips.lips.saliva import glue_pattern
 from jaxlips.lips.scene import Scene, make_scene
 
 __all__ = ["Scenario", "SCENARIOS", "SPEECH_ACTIVATION", "DOUBLE_ACTIVATION", "DOUBLE_PATCH_STRENGTH",
-           "PAPER_DOUBLE", "scenario_scene", "broken_time"]
+           "PAPER_DOUBLE", "scenario_scene", "broken_time", "zipper_inversions"]
 
 #: The ``speech`` preset's a(t) rows (s, activation): three syllables, each a 0.2 s rise to a
 #: different peak, a 0.15 s hold and a 0.2 s release, 0.4–0.5 s closed between them.
@@ -43,22 +43,24 @@ SPEECH_ACTIVATION = (
 )
 
 
-#: The ``double`` preset's a(t) rows (s, activation): a rise to 0.8 in 0.25 s, which parts the uniform
-#: glue (0.08) at both sides of the central patch but not the patch, held to 0.7 s, then a rise to 1.3
-#: by 0.75 s, which breaks the central bridge: one opening from frame 46 (coarse), 44
-#: (medium) and 43 (paper mesh) at 60 fps (frame 1 at 1/60 s), the paper's "about frame 45". Why a time course: with the
-#: paper's one ramp (complete at 0.25 s) the bridge broke at frames 11–12 whatever the central glue
-#: (the pull only grows), so its timing would be set by the glue and the mesh; here it is set by the
-#: second rise. Measured alternatives (hard switch, 60 frames): a hold at 0.4–0.6 opens nothing on the
-#: coarse mesh before the second rise; 0.85–0.95 breaks the bridge during the hold there; a hold at 1.0
-#: with patch 0.3 breaks it at frame 12 on the paper mesh (a finer mesh concentrates more stress on the
-#: patch's edge); patch 0.25 breaks during the hold at 0.8 on the paper and medium meshes; patch 0.4–0.5
-#: leaves 4 openings on the finer meshes; a second level of 1.2 never breaks the bridge on the coarse
-#: mesh, 1.5 leaves 3 openings for a few frames after the merge on the paper mesh.
-DOUBLE_ACTIVATION = ((0.0, 0.25, 0.7, 0.75), (0.0, 0.8, 0.8, 1.3))
+#: The ``double`` preset's a(t) rows (s, activation): a rise to 0.7 in 0.25 s, which parts the uniform
+#: glue (0.08) at both sides of the central patch but not the patch, held to 0.7 s, then a rise to 1.2
+#: by 0.75 s, which breaks the central bridge: two openings from frame 15 (coarse) / 10 (paper mesh),
+#: one from frame 45 (coarse) and 43 (paper mesh) at 60 fps (frame 1 at 1/60 s), the paper's "about
+#: frame 45". Why a time course: with the paper's one ramp (complete at 0.25 s) the bridge broke at
+#: frames 11–12 whatever the central glue (the pull only grows), so its timing would be set by the glue
+#: and the mesh; here it is set by the second rise. Chosen on a grid (hard switch, 60 frames, the
+#: stretch filter of :mod:`jaxlips.lips.saliva`; hold h, second level L, patch p): the coarse bridge
+#: breaks at the second rise only for L/p ≳ 4.6 (1.2/0.27 and 1.2/0.3 never break it), the paper
+#: mesh's breaks during the hold for h/p ≳ 3.0 (0.75/0.24, 0.8/0.26, 0.7/0.22 merge at frame 15–16),
+#: and a hold below 0.65 does not part the coarse mouth's sides until the second rise. On the paper
+#: mesh a level L ≥ 1.25 opens the corners beyond the last glued columns, which hold (three openings
+#: from frame 46); the medium mesh does so even at 1.15–1.2 (two openings from frame 12, three from 45),
+#: left as it is.
+DOUBLE_ACTIVATION = ((0.0, 0.25, 0.7, 0.75), (0.0, 0.7, 0.7, 1.2))
 #: The ``double`` preset's glue on its central patch (the paper's one stronger element had 0.18: with
 #: it the bridge broke during the hold on every mesh, see :data:`DOUBLE_ACTIVATION`).
-DOUBLE_PATCH_STRENGTH = 0.3
+DOUBLE_PATCH_STRENGTH = 0.24
 @dataclass(frozen=True)
 class Scenario:
     """A preset. ``glue``: "none", "uniform" or "central"; ``glue_strength`` the uniform/base value,
@@ -82,7 +84,7 @@ SCENARIOS: dict[str, Scenario] = {
     "nonsticky": Scenario("nonsticky", "no glue: the lips part along the whole width at once", "none", 0.0),
     "single": Scenario("single", "uniform glue 0.08: one opening zippering from the centre to the corners", "uniform"),
     "double": Scenario(
-        "double", "glue 0.08 with 0.3 on the central elements, a two-stage pull: two openings, then the bridge breaks",
+        "double", "glue 0.08 with 0.24 on the central elements, a two-stage pull: two openings, then the bridge breaks",
         "central", patch_strength=DOUBLE_PATCH_STRENGTH, activation=DOUBLE_ACTIVATION,
     ),
     "speech": Scenario(
@@ -185,3 +187,15 @@ def broken_time(damage: np.ndarray, time: np.ndarray, level: float = 0.5) -> tup
     frame = np.where(hit.any(0), hit.argmax(0), -1)
     t = np.where(frame >= 0, np.asarray(time)[np.maximum(frame, 0)], np.nan)
     return frame, t
+
+
+def zipper_inversions(frames_a: np.ndarray, frames_b: np.ndarray) -> int:
+    """The number of pairs of saliva elements that break in opposite orders in two runs: strictly
+    before one another in one (break frames from :func:`broken_time`, −1 never) and strictly after
+    in the other, an element that never breaks counting as breaking last. Elements that break in the
+    same frame of one run are a tie, not an order: 0 means the same zipper."""
+    big = np.iinfo(np.int64).max // 4
+    a = np.where(np.asarray(frames_a) < 0, big, np.asarray(frames_a, np.int64))
+    b = np.where(np.asarray(frames_b) < 0, big, np.asarray(frames_b, np.int64))
+    da, db = a[:, None] - a[None, :], b[:, None] - b[None, :]
+    return int(np.sum((da < 0) & (db > 0)))

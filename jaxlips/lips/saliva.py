@@ -10,6 +10,22 @@ joining the lips. Each element e breaks under tension across the layer:
 * damage d_e ∈ [0, 1], irreversible, scales the element's elastic **and** hourglass forces by
   (1 − d_e); the element and its mass stay (the topology is static under ``jit``).
 
+The stretch that breaks the layer is λ low-pass filtered over T_f = 3 ms
+(:data:`~jaxlips.lips.constants.BREAK_FILTER_TIME`), λ̄ ← λ̄ + (1 − e^(−Δt/T_f)) (λ − λ̄) each step
+(exact for a first-order filter, λ̄ = 1 at rest), below simply "λ": a break develops over a few
+milliseconds, it does not record the peak of one step. Why: the raw stretch carries the layer's
+thickness vibration (excited by every neighbouring break), which no frame resolves and whose peaks
+depend on the time step and the formulation; with the damage ratchet below they decided which column
+broke when. Measured (float64, 24 frames, scaled at the default step against the reference at
+1e-5 s, ``benchmarks/bench_timestep.py``): on the coarse mesh the smooth ``single``'s width differed
+by 0.141 W with the raw stretch, 0.001 W filtered; on the paper mesh hard-switch break frames
+differed by up to 13 frames, now ≤ 1. T_f is long against that vibration (its period is ~1.2 ms at
+the coarse mesh's default step, ~0.6 ms on the paper mesh, ≤ 0.1 ms in the reference) and short
+against a frame (16.7 ms at 60 fps); 2 ms gave the same agreement on the coarse mesh and a little
+less on the paper mesh. ``break_filter_time=0`` (:func:`~jaxlips.lips.scene.make_scene`) is the raw
+stretch of each step. The damage computed from the stretch of a step scales the forces of that same
+step (:mod:`jaxlips.lips.simulate`).
+
 Damage is a smooth function of the stretch history, ``d ← max(d, D(λ))`` with D the sigmoid
 σ((λ − λ_c)/τ) of the stretch excess, shifted and rescaled to be exactly 0 at rest (see
 :func:`damage_update`); as D is monotone this is D of the running maximum of λ − λ_c. τ is a

@@ -18,7 +18,7 @@ the mouth: a stiffness ∝ K/t² of the 0.3 mm layer) and, with the layer broken
 (coarse 9.2e-4, medium 5.2e-4, paper 2.5e-4 s). That hourglass stiffness is part of the reference
 physics (an intact layer's back elements hold through it: giving it the in-plane size's stiffness
 opened the coarse ``single`` mouth to 0.26 W instead of the reference's 0.175 W), so it is kept.
-Default steps (:data:`~jaxlips.lips.timestep.DEFAULT_DT`, ~0.7 of the stable step): coarse 1.9e-4, medium 1.25e-4,
+Default steps (:data:`~jaxlips.lips.timestep.DEFAULT_DT`, ~0.7 of the stable step): coarse 2.05e-4, medium 1.25e-4,
 paper 1.02e-4 s (other meshes: :func:`~jaxlips.lips.timestep.default_time_step`). Stable over glue
 0.02–0.5, evaporation 1–1000 /s, muscle gain 20–200 m/s² (paper mesh 20–150) and λ_max 1.2–3
 (tests/lips/test_timestep.py);
@@ -45,7 +45,7 @@ softening the layer well before λ_c, which blurs the double-opening behaviour, 
 (:mod:`jaxlips.lips.presets`) use the hard switch for forward animations. Hard switch, coarse mesh:
 ``single`` opens at the centre at frame 8 and zips out to the last glued columns by frame 11;
 ``double`` (its two-stage activation, :data:`jaxlips.lips.presets.DOUBLE_ACTIVATION`) shows two
-openings from frame 12 and one from frame 46 (frame 1 at 1/60 s; the paper: ~45).
+openings from frame 15 and one from frame 45 (frame 1 at 1/60 s; the paper: ~45).
 
 The simulation itself: :mod:`jaxlips.lips.simulate`; its time step: :mod:`jaxlips.lips.timestep`.
 """
@@ -63,7 +63,7 @@ from jaxlips.errors import UnstableTimeStepError
 from jaxlips.fem.hexahedra import hex_geometry
 from jaxlips.fem.model import BoundaryConditions, TLEDModel, make_model
 from jaxlips.lips.activation import ActivationCurve
-from jaxlips.lips.constants import DAMPING, DEFAULT_LAMBDA_MAX, DEFAULT_TAU, GLUE_STRENGTH, HG_KAPPA
+from jaxlips.lips.constants import BREAK_FILTER_TIME, DAMPING, DEFAULT_LAMBDA_MAX, DEFAULT_TAU, GLUE_STRENGTH, HG_KAPPA
 from jaxlips.lips.contact import HEAL_TIME, LipContact, make_contact
 from jaxlips.lips.mesh import SALIVA, LipMesh, mouth_mesh
 from jaxlips.lips.moisture import Moisture
@@ -89,7 +89,8 @@ class Scene(eqx.Module):
         glue_strength: the glue strength g of the base layer (fit). glue_pattern: (S,) glue relative to
             it (1 on the base layer; the glue field is their product). lambda_max: λ_max (fit).
         moisture: :class:`~jaxlips.lips.moisture.Moisture`. muscles: :class:`~jaxlips.lips.muscles.MuscleSet`.
-        tau: damage temperature τ. initial_damage: (S,) damage at the first state.
+        tau: damage temperature τ. break_filter_time: T_f (s), the low-pass filter of the stretch
+            that breaks the layer (:mod:`jaxlips.lips.saliva`). initial_damage: (S,) damage at the first state.
         time_origin: the clip time (s) of the first state, the mouth at rest: the muscles' onset and
             the moisture M(t) = M₀ − φt are on the clip's clock, so a run that starts at a later
             instant (a fit of a window of a clip) sees the moisture of that instant.
@@ -115,6 +116,7 @@ class Scene(eqx.Module):
     moisture: Moisture
     muscles: MuscleSet
     tau: Array
+    break_filter_time: Array
     initial_damage: Array
     time_origin: Array
     upper_contour: Array
@@ -190,6 +192,7 @@ def make_scene(
     activation: ActivationCurve | None = None,
     heal_time: float = HEAL_TIME,
     tau: float = DEFAULT_TAU,
+    break_filter_time: float = BREAK_FILTER_TIME,
     hard: bool = False,
     broken: bool = False,
     fps: float = 60.0,
@@ -207,6 +210,8 @@ def make_scene(
         glue_pattern: the glue relative to ``glue_strength`` (:func:`~jaxlips.lips.saliva.glue_pattern`):
             ``"uniform"``, ``"central"`` (the paper's 0.18/0.08 on the central elements) or an (S,) array.
         lambda_max: see the module doc. tau: damage temperature (τ = 0 → ``hard``).
+        break_filter_time: T_f (s) of the stretch the layer breaks on (:mod:`jaxlips.lips.saliva`;
+            default :data:`~jaxlips.lips.constants.BREAK_FILTER_TIME`, 0: the raw stretch).
         initial_moisture, critical_moisture, evaporation_rate, moisture_width: :class:`Moisture`.
         muscles: a MuscleSet (default :func:`~jaxlips.lips.muscles.default_muscles` with
             ``muscle_gain``, ``onset``, ``rise``).
@@ -236,6 +241,8 @@ def make_scene(
         raise ValueError(f"lambda_max must be >= 1, got {lambda_max}")
     if float(tau) < 0:
         raise ValueError(f"tau must be >= 0, got {tau}")
+    if not float(break_filter_time) >= 0:
+        raise ValueError(f"break_filter_time must be >= 0, got {break_filter_time}")
     hard = bool(hard or float(tau) == 0.0)
     if formulation not in FORMULATIONS:
         raise ValueError(f"formulation must be one of {', '.join(map(repr, FORMULATIONS))}, got {formulation!r}")
@@ -293,6 +300,7 @@ def make_scene(
         moisture=Moisture.make(initial_moisture, critical_moisture, evaporation_rate, moisture_width, dtype=dtype),
         muscles=muscles,
         tau=f(tau if float(tau) > 0 else DEFAULT_TAU),
+        break_filter_time=f(break_filter_time),
         initial_damage=f(np.full(n_s, 1.0 if broken else 0.0)),
         time_origin=f(time_origin),
         upper_contour=jnp.asarray(mesh.upper_contour, jnp.int32),

@@ -1,11 +1,14 @@
 """Running a lip scene: the central-difference integrator with breaking saliva, one state per frame.
 
-Order within one step n (t = nΔt): internal force with the saliva scaled by (1 − d_{n−1});
-central-difference update (:func:`jaxlips.fem.integrator.central_difference`: lumped, then the slit
-pairs' 2×2 correction with β scaled by (1 − d_{n−1}) too); then the damage is updated from the stretch
-at u_n: d_n = max(d_{n−1}, σ((λ(u_n) − λ_c(t_n))/τ)). (The damage acts on the force one step later.)
+Order within one step n (t = nΔt): the deformation gradients at u_n; the layer's filtered stretch
+λ̄_n = λ̄_{n−1} + (1 − e^(−Δt/T_f))(λ(u_n) − λ̄_{n−1}) and the damage
+d_n = max(d_{n−1}, σ((λ̄_n − λ_c(t_n))/τ)) (:mod:`jaxlips.lips.saliva`); the internal force with the
+saliva scaled by (1 − d_n) (the damage acts in the step it is reached: with a one-step lag the scaled
+formulation's opening trailed the reference's by 0.022 W in height on the coarse ``double``, 0.0014 W without);
+the central-difference update (:func:`jaxlips.fem.integrator.central_difference`: lumped, then the
+slit pairs' 2×2 correction with β scaled by (1 − d_{n−1})).
 Where the saliva is broken, lip–lip contact adds its force, and where the lips touch again the
-damage first relaxes (re-forming), then the breaking applies: d_n = max(heal(d_{n−1}), D(λ(u_n)))
+damage first relaxes (re-forming), then the breaking applies: d_n = max(heal(d_{n−1}), D(λ̄_n))
 (:mod:`jaxlips.lips.contact`). The glue field is ``scene.glue_strength · scene.glue_pattern``.
 """
 
@@ -22,7 +25,7 @@ from jaxtyping import Array
 
 from jaxlips.errors import SimulationError
 from jaxlips.fem.integrator import central_difference, rollout
-from jaxlips.fem.kernels import ElementKernel, kernel_force, lumped_mass
+from jaxlips.fem.kernels import ElementKernel, kernel_force_with, lumped_mass
 from jaxlips.lips.contact import contact_force, contact_stiffness, heal
 from jaxlips.lips.saliva import break_threshold, damage_update, layer_stretch
 from jaxlips.lips.scene import Scene
@@ -82,6 +85,7 @@ class _Aux(NamedTuple):
 
     damage: Array  # (S,) saliva damage
     excess: Array  # (S,) running max of λ − λ_c
+    stretch: Array  # (S,) the layer's stretch λ, low-pass filtered (what breaks the layer)
 
 
 @eqx.filter_jit
@@ -101,21 +105,26 @@ def _run(scene: Scene, n_frames: int, spf: int, hard: bool, progress: bool = Fal
     origin = scene.time_origin
     contact = scene.contact
     k_contact = contact_stiffness(mass, contact, dt)
+    follow = -jnp.expm1(-dt / scene.break_filter_time)  # 1 − exp(−Δt/T_f): 1 (no filter) at T_f = 0
 
     def threshold(t):
         return break_threshold(glue, scene.moisture.stickiness_at(t, hard=hard), scene.lambda_max)
 
     def force(u, aux: _Aux, n):
         t = origin + n.astype(dtype) * dt
-        f_int, f_def = kernel_force(kernel, u, jnp.concatenate([ones, 1.0 - aux.damage]))
-        f_contact = contact_force(contact, u, aux.damage, k_contact)
-        lam = layer_stretch(f_def[:, :, n_tissue:], normal)
         stick = scene.moisture.stickiness_at(t, hard=hard)
         lam_c = break_threshold(glue, stick, scene.lambda_max)
-        healed = heal(contact, aux.damage, lam, stick, dt, hard=hard)
-        damage = damage_update(healed, lam, lam_c, scene.tau, hard=hard)
-        excess = jnp.maximum(aux.excess, lam - lam_c)
-        return scene.muscles.activation(t) * pattern - f_int + f_contact, _Aux(damage, excess)
+
+        def breaking(f_def):
+            lam = aux.stretch + follow * (layer_stretch(f_def[:, :, n_tissue:], normal) - aux.stretch)
+            healed = heal(contact, aux.damage, lam, stick, dt, hard=hard)
+            damage = damage_update(healed, lam, lam_c, scene.tau, hard=hard)
+            new = _Aux(damage, jnp.maximum(aux.excess, lam - lam_c), lam)
+            return jnp.concatenate([ones, 1.0 - damage]), new
+
+        f_int, _, new = kernel_force_with(kernel, u, breaking)
+        f_contact = contact_force(contact, u, new.damage, k_contact)
+        return scene.muscles.activation(t) * pattern - f_int + f_contact, new
 
     def correct(u_next, state, a):
         return correct_update(inertia, inertia.beta(state.aux.damage), u_next, state.u, state.u_prev, a, dt)
@@ -132,7 +141,7 @@ def _run(scene: Scene, n_frames: int, spf: int, hard: bool, progress: bool = Fal
         return s.u.T, s.aux.damage, s.aux.excess, jnp.broadcast_to(m, s.aux.damage.shape), threshold(t_end)
 
     d0 = scene.initial_damage
-    state = init(jnp.zeros((3, model.num_nodes), dtype), _Aux(d0, jnp.full_like(d0, -jnp.inf)))
+    state = init(jnp.zeros((3, model.num_nodes), dtype), _Aux(d0, jnp.full_like(d0, -jnp.inf), jnp.ones_like(d0)))
     state, (u, damage, excess, moist, thr) = rollout(step, state, n_frames, spf, save, progress=progress)
     time = origin + (jnp.arange(1, n_frames + 1) * spf).astype(dtype) * dt
     return SceneTrajectory(

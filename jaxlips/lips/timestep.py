@@ -9,8 +9,8 @@ solid elements with lumped masses at the paper's Δt = 1e-5 s. Stable steps by p
 
 Time step rule: the frame period 1/fps must be a whole number of steps, so
 ``steps_per_frame = ceil((1/fps) / dt_max)`` and ``dt = (1/fps) / steps_per_frame`` — the largest
-step ≤ ``dt_max`` dividing the frame period. At 60 fps on the coarse mesh: 88 steps per frame,
-Δt = 1.894e-4 s; reference: 1667 steps per frame, Δt = 9.998e-6 s.
+step ≤ ``dt_max`` dividing the frame period. At 60 fps on the coarse mesh: 82 steps per frame,
+Δt = 2.033e-4 s; reference: 1667 steps per frame, Δt = 9.998e-6 s.
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ __all__ = [
 #: step the power iteration finds there (:func:`stable_time_step`, intact layer: coarse 2.79e-4,
 #: medium 1.81e-4, paper 1.36e-4 s), which is set by the saliva's hourglass control of its in-plane
 #: mode, with the tissue next (see the module doc). Other meshes: :func:`default_time_step`.
-DEFAULT_DT = {"coarse": 1.9e-4, "medium": 1.25e-4, "paper": 1.02e-4}
+DEFAULT_DT = {"coarse": 2.05e-4, "medium": 1.25e-4, "paper": 1.02e-4}
 #: The default step of a mesh that is not one of the named ones, as a share of its stable step.
 STABLE_STEP_SHARE = 0.7
 #: Time step (s) of the reference formulation (the saliva as plain solid elements; the paper's Δt).

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from fitting import fit, make_problem
-from fitting.problem import fit_scene
+from fitting.problem import fit_scene, residuals, unknowns
 from fitting.synthetic import synthetic_video
 
 FPS = 60.0
@@ -28,7 +28,11 @@ def _recover(glue: float, evaporation: float) -> None:
              "muscle_gain": float(scene.muscles.gain)}
     result = fit(problem, start, max_steps=20, progress=False)
     assert result.converged, result.summary()
-    assert result.loss < 0.01 * result.start_loss, result.summary()
+    # down to the floor the render and the OpenCV measurement leave: no worse than the truth's loss
+    at_truth = unknowns(problem, {**truth, "muscle_gain": float(scene.muscles.gain)})  # the video's gain
+    truth_loss = 0.5 * float(np.sum(np.asarray(residuals(at_truth, problem), np.float64) ** 2))
+    print(f"loss: start {result.start_loss:.4g}, fit {result.loss:.4g}, at the truth {truth_loss:.4g}")
+    assert result.loss <= 1.05 * truth_loss and result.loss < 0.05 * result.start_loss, (truth_loss, result.summary())
     for name in ("glue_strength", "evaporation_rate"):
         rel = result.values[name] / truth[name] - 1
         assert abs(rel) <= 0.05, (name, rel, result.summary())

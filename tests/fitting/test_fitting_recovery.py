@@ -1,7 +1,7 @@
 """Parameter recovery through the whole chain: simulate a sticky mouth with known glue strength and
 evaporation rate → hard-render its frames → the OpenCV analysis → fit from a start 2× off.
 
-Coarse mesh, 60 fps, float32, the mesh's default Δt (1.9e-4 s, the slit row mass-scaled; the same
+Coarse mesh, 60 fps, float32, the mesh's default Δt (2.03e-4 s, the slit row mass-scaled; the same
 for the synthetic video and the fit). The synthetic video starts when the muscles do, so the onset is
 known; the muscle gain is fitted as the nuisance it is on a real video, from its default.
 """
@@ -14,7 +14,7 @@ import pytest
 
 from fitting.synthetic import synthetic_video
 
-DT_MAX = None  # the mesh's default step (coarse: 1.9e-4 s, set by its tissue)
+DT_MAX = None  # the mesh's default step (coarse: 2.03e-4 s)
 FPS = 60.0
 
 
@@ -26,7 +26,7 @@ def synthetic():
 def test_synthetic_video_is_a_zipper_in_stages(synthetic):
     """The target the recovery works on: one opening that widens in stages over several frames.
     (At Δt = 2e-5 s the stages spanned >= 0.2 s; at the default step of the mass-scaled slit row,
-    1.9e-4 s, they span 0.067 s: the zipper's stalls between columns depend on the step, in the
+    ~2e-4 s, they span ~0.07 s: the zipper's stalls between columns depend on the step, in the
     reference formulation too; see benchmarks/bench_timestep.py.)"""
     c = synthetic.curves
     w = np.asarray(c.width)

@@ -18,7 +18,7 @@ from jaxlips import LipParameters, mouth_mesh, scenario_scene, simulate
 from jaxlips.cli import main
 
 
-DT_MAX = None  # the mesh's default step (coarse: 1.9e-4 s, set by its tissue)
+DT_MAX = None  # the mesh's default step (coarse: 2.03e-4 s)
 
 
 @pytest.fixture(scope="module")
@@ -28,7 +28,7 @@ def mesh():
 
 def _made_up_problem(mesh, names):
     """A short smooth single-opening scene against a made-up target (the gradient does not care).
-    the default time step of the coarse mesh (1.9e-4 s)."""
+    the default time step of the coarse mesh (2.03e-4 s)."""
     scene, _ = scenario_scene("single", mesh, fps=30, hard=False, evaporation_rate=100.0, dtype=jnp.float64,
                               dt_max=DT_MAX)
     t = np.arange(8) / 30

@@ -103,12 +103,27 @@ def test_closing_lips_do_not_pass_into_each_other(coarse, runs):
     assert mins[0] < -3 * CONTACT_TOLERANCE and mins[1] >= -CONTACT_TOLERANCE, mins
 
 
+def _break_frames(traj):
+    """(first, again): for each saliva element broken in the first opening, the frame it breaks
+    (damage > 0.5) and the frame it breaks again after it has re-formed (damage < 0.05)."""
+    d = np.asarray(traj.damage)
+    frames = np.arange(len(d))[:, None]
+    first = np.argmax(d > 0.5, axis=0)
+    broke = (d > 0.5).any(0) & (d[0] < 0.5)
+    healed = np.argmax((frames > first) & (d < 0.05), axis=0)
+    again = np.argmax((frames > healed) & (d > 0.5), axis=0)
+    keep = broke & (first < PERIOD_FRAMES) & (healed > 0) & (again > 0)
+    return first[keep], again[keep]
+
+
 def test_a_reformed_bond_breaks_at_the_moisture_of_its_time(runs):
     """Without evaporation both cycles break alike; drying (φ = 40 /s) lowers the re-formed bonds'
     threshold to that of their time, 1 + (λ_max − 1) g s(M₀ − φt), so the second opening runs ahead."""
-    cols0 = _open_columns(runs[0.0][1])
-    k0 = int(np.argmax(cols0 > 0))
-    np.testing.assert_array_equal(cols0[k0:k0 + 4], cols0[k0 + PERIOD_FRAMES:k0 + PERIOD_FRAMES + 4])
+    first0, again0 = _break_frames(runs[0.0][1])
+    # each element breaks again one period (0.37 s = 22.2 frames) after its first break, within a frame
+    assert len(first0) >= 8 and np.all(np.abs(again0 - first0 - 0.37 * 60) <= 1), again0 - first0
+    first, again = _break_frames(runs[40.0][1])
+    assert np.mean(again - first) < np.mean(again0 - first0) - 0.3, (again - first, again0 - first0)
     scene, traj = runs[40.0]
     cols = _open_columns(traj)
     k = int(np.argmax(cols > 0))

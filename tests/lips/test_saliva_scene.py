@@ -300,6 +300,8 @@ def test_the_double_preset_holds_its_bridge_to_frames_40_to_50(resolution):
     m = jax.vmap(lambda x, d: profile_metrics(outline, x, d))(jnp.asarray(pos), jnp.asarray(dam))
     w, a = np.asarray(m["width"])[1:], np.asarray(m["area"])[1:]  # as n
     dw, da = np.diff(w), np.diff(a)
-    rest = lambda d: np.delete(np.abs(d[two.min():]), merge - 1 - two.min()).max()  # noqa: E731
+    rest = lambda d, k=(merge - 1,): np.delete(np.abs(d[two.min():]), [i - two.min() for i in k]).max()  # noqa: E731
     assert dw[merge - 1] > 0.2 and dw[merge - 1] > 3 * rest(dw), w
-    assert da[merge - 1] > 2 * rest(da), a
+    # the area over the merge frame and the next, as the freed lips spring apart (measured on the
+    # coarse mesh: 0.020 → 0.074 → 0.161 W², then ringing by ±0.05)
+    assert a[merge + 1] - a[merge - 1] > 2 * rest(da, (merge - 1, merge)), a

@@ -31,8 +31,9 @@ from jaxlips import (
 )
 from jaxlips.cli.simulate import add_parser
 from jaxlips.fem.integrator import central_difference_coefficients
+from jaxlips.lips.constants import BREAK_FILTER_TIME
 from jaxlips.lips.mesh import RESOLUTIONS
-from jaxlips.lips.presets import PAPER_DOUBLE, broken_time
+from jaxlips.lips.presets import PAPER_DOUBLE, broken_time, zipper_inversions
 from jaxlips.lips.slit_inertia import apply_mass, correct_update, solve_mass
 from jaxlips.lips.timestep import DEFAULT_DT, REFERENCE_DT, STABLE_DT, default_time_step
 
@@ -43,6 +44,13 @@ def coarse():
 
 
 # ---------------------------------------------------------------- the pair blocks
+
+
+def test_zipper_inversions_count_pairs_broken_in_opposite_orders():
+    assert zipper_inversions([3, 5, -1, 5], [3, 5, -1, 5]) == 0
+    assert zipper_inversions([3, 5, 5, 7], [3, 5, 6, 6]) == 0  # ties are no order
+    assert zipper_inversions([3, 5, 7], [3, 7, 5]) == 1
+    assert zipper_inversions([3, -1], [4, 2]) == 1  # a never-broken element breaks last
 
 
 def test_pairs_join_each_lower_node_to_the_node_above(coarse):
@@ -191,7 +199,7 @@ def test_hard_switch_zipper_matches_the_reference(pairs_of_runs, name):
     fr, _ = broken_time(r.damage, r.time)
     fs, _ = broken_time(s.damage, s.time)
     np.testing.assert_array_equal(fr >= 0, fs >= 0)
-    assert np.array_equal(np.argsort(fr, kind="stable"), np.argsort(fs, kind="stable"))
+    assert zipper_inversions(fr, fs) == 0  # the same zipper order (a column may tie with its neighbour)
     assert np.abs(fr - fs).max() <= 1
     cr = count_openings(open_segments(sr, r.gap, r.damage))
     cs = count_openings(open_segments(ss, s.gap, s.damage))
@@ -205,20 +213,19 @@ def _curves(mesh, scene, tr):
     return soft_curves(mesh, *tr.with_rest())
 
 
-#: Largest per-frame difference of the soft curves (width, height over W; area over W²), scaled
-#: against the reference, smooth damage, coarse mesh, 24 frames, as measured (the issue asks for
-#: 0.01 / 0.01 / 0.002; the non-sticky mouth meets it, the breaking ones do not: a zipper is sensitive
-#: to the step in the reference itself, whose curves move by 0.012 W in height between Δt = 1e-5 and
-#: 4e-5 s with no mass scaling at all, see the closing note and benchmarks/bench_timestep.py). With the
-#: re-forming of touching saliva (jaxlips.lips.contact) the single mouth's area moved to 0.0121.
-SOFT_TOLERANCE = {"nonsticky": (0.01, 0.01, 0.002), "single": (0.15, 0.04, 0.013), "double": (0.05, 0.08, 0.03)}
+#: Largest per-frame difference of the soft curves allowed against the reference (width, height over
+#: W; area over W²), smooth damage, coarse mesh, 24 frames: the issue's 0.01 / 0.01 / 0.002 for every
+#: preset. Measured (float64): nonsticky 0 / 0 / 0, single 0.0010 / 0.0032 / 0.0014, the paper's double
+#: 0.0040 / 0.0014 / 0.0004 (with the raw stretch and the damage acting a step late: single 0.141 /
+#: 0.034 / 0.0115, double 0.008 / 0.071 / 0.0196; see jaxlips.lips.saliva and benchmarks/bench_timestep.py).
+SOFT_TOLERANCE = (0.01, 0.01, 0.002)
 
 
 @pytest.mark.parametrize("name", ["nonsticky", "single", "double"])
 def test_smooth_soft_curves_follow_the_reference(coarse, pairs_of_runs, name):
     a = _curves(coarse, *pairs_of_runs[name, "reference", False])
     b = _curves(coarse, *pairs_of_runs[name, "scaled", False])
-    tw, th, ta = SOFT_TOLERANCE[name]
+    tw, th, ta = SOFT_TOLERANCE
     assert np.abs(a.width - b.width).max() <= tw
     assert np.abs(a.height - b.height).max() <= th
     assert np.abs(a.area - b.area).max() <= ta
@@ -246,6 +253,7 @@ def test_simulate_records_its_formulation_and_step(tmp_path, reference):
     assert summary["stable_dt_estimate"] == STABLE_DT[summary["formulation"]]["coarse"]
     for key in ("saliva_broken_frame", "max_opening_per_frame", "wall_time_s", "steps_per_frame"):
         assert key in summary
+    assert summary["break_filter_time"] == pytest.approx(BREAK_FILTER_TIME)  # both formulations break alike
 
 
 def test_simulate_rise_sets_the_activation_ramp(tmp_path):

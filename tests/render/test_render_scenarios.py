@@ -32,6 +32,8 @@ DURATION = 0.35  # 21 simulated frames + the rest frame
 MOUTH_PX = 480
 #: an opening is "resolved" when it is at least this many blur kernels high (see `resolved_frames`)
 RESOLVED_KERNELS = 3.0
+#: the comparison's tolerance on the width (of W)
+WIDTH_TOLERANCE = 0.02
 
 
 @pytest.fixture(scope="module")
@@ -104,7 +106,10 @@ def openings(outline, pos, dam, visible_gap=VISIBLE_GAP, subdivide=8):
             if o and cur is None:
                 cur = i
             elif not o and cur is not None:
-                runs.append((gap[cur:i].max(), float(np.sum(gap[cur:i] * dxs[cur:i]))))
+                # the profile is linear between nodes: its largest value is a sample's or a node's
+                # inside the run (a node k sits between samples k·subdivide − 1 and k·subdivide)
+                inner = [g[k] for k in range(1, len(g) - 1) if cur < k * subdivide < i]
+                runs.append((max([gap[cur:i].max(), *inner]), float(np.sum(gap[cur:i] * dxs[cur:i]))))
                 cur = None
         free = intact < 0.5
         res.append((runs, float(gap[free].max()) if free.any() else 0.0))
@@ -125,12 +130,38 @@ def resolved_frames(outline, pos, dam, curves, pixel):
     w2 = outline.mouth_width**2
     closed_limit = closed_gap_limit(outline, curves, pixel)
     ok = []
-    for runs, free_gap in openings(outline, pos, dam):
-        if runs:
+    for (runs, free_gap), slit in zip(openings(outline, pos, dam), broken_slits_beside_openings(outline, pos, dam)):
+        if slit:
+            ok.append(False)
+        elif runs:
             ok.append(all(h > RESOLVED_KERNELS * kernel_m and a / w2 > 2 * min_area for h, a in runs))
         else:
             ok.append(free_gap <= closed_limit)
     return np.array(ok)
+
+
+def broken_slits_beside_openings(outline, pos, dam):
+    """Per frame: does a contour segment whose saliva has broken, next to an opening, keep its lips
+    within the visible gap over more than the width tolerance (the gap is linear along a segment)?
+    The render shows a broken column as the dark rest slit joined to the opening, the soft model
+    counts only the lips parted beyond the visible gap: a column in the act of opening, a transition
+    frame. (Where the lips part steeply within the segment, as at the ends of an opening that has
+    settled, the two agree.)"""
+    up, lo = np.asarray(outline.upper), np.asarray(outline.lower)
+    has, w = np.asarray(outline.has_strand), np.asarray(outline.strand_weight)
+    out = []
+    for x, d in zip(pos, dam):
+        g = x[up, 1] - x[lo, 1]
+        a, b = np.minimum(g[:-1], g[1:]), np.maximum(g[:-1], g[1:])
+        below = np.clip((VISIBLE_GAP - a) / np.maximum(b - a, 1e-12), 0.0, 1.0)  # share of the segment
+        length = below * 0.5 * (np.abs(np.diff(x[up, 0])) + np.abs(np.diff(x[lo, 0])))
+        broken = has & (1.0 - w @ d < 0.5)
+        is_open = (~has | broken) & (b > VISIBLE_GAP)
+        beside = is_open.copy()
+        beside[1:] |= is_open[:-1]
+        beside[:-1] |= is_open[1:]
+        out.append(bool(np.any(broken & beside & (length > WIDTH_TOLERANCE * outline.mouth_width))))
+    return out
 
 
 def closed_gap_limit(outline, curves, pixel):
@@ -151,8 +182,12 @@ def transition_frames(mesh, pos, dam, curves, pixel):
     kernel_m = curves.info["kernel"] * curves.info["shrink_factor"] * pixel
     limit = closed_gap_limit(MouthOutline.of(mesh), curves, pixel)
     n_seg = len(mesh.upper_contour) - 1
+    slits = broken_slits_beside_openings(MouthOutline.of(mesh), pos, dam)
     out = []
     for f, (x, d) in enumerate(zip(pos, dam)):
+        if slits[f]:
+            out.append(f)
+            continue
         g = x[mesh.upper_contour, 1] - x[mesh.lower_contour, 1]
         seg_gap = np.maximum(g[:-1], g[1:])
         held = np.zeros(n_seg, bool)
@@ -192,7 +227,7 @@ def test_rendered_video_analysis_agrees_with_the_soft_metrics(mesh, outline, run
     ok = resolved_frames(outline, pos, dam, c, cam.pixel)
     assert np.flatnonzero(~ok).tolist() == transition_frames(mesh, pos, dam, c, cam.pixel)
     np.testing.assert_array_equal(pm["count"][ok], c.count[ok])
-    np.testing.assert_array_less(np.abs(pm["width"] - c.width)[ok], 0.02)
+    np.testing.assert_array_less(np.abs(pm["width"] - c.width)[ok], WIDTH_TOLERANCE)
     assert c.count.max() >= 1 and (c.count[ok] > 0).sum() >= 10  # the comparison covers open frames
 
 
@@ -238,14 +273,20 @@ def test_raster_converges_to_the_hard_area_as_it_sharpens(mesh, outline, runs, n
     assert 0 < dam[frame].sum() < len(d)  # part intact: the strands' products matter
     exact = exact_area(outline, x, d)
     cam = Camera.around_mouth(mesh, 240)
-    errors = []
+    areas = []
     for sharp in (4.0, 2.0, 1.0, 0.5, 0.25):
         m = raster_metrics(outline, jnp.asarray(x), jnp.asarray(d), cam, sharpness=sharp)
-        errors.append(abs(float(m["total_area"]) - exact))
-    # measured (single 10 / double 11): errors 0.0104 → 0.0006 W² (1.2 % / 1.7 % of the area at
-    # σ = 0.25 px), halving with σ: the blur band's bias along the opening's perimeter is linear in σ
+        areas.append(float(m["total_area"]))
+    errors = [abs(a - exact) for a in areas]
+    # halving with σ: the blur band's bias along the opening's perimeter is linear in σ (measured,
+    # single 10 / double 11: 0.012 / 0.014 → 0.0009 / 0.0008 W², 2.3 % / 4.3 % of the area at σ = 0.25
+    # px, the double's two small openings having the longer perimeter for their area), so the linear
+    # extrapolation to σ = 0 of the two sharpest, 2 A(σ/2) − A(σ), is the hard area (measured within
+    # 0.44 % / 0.44 %)
     assert all(b <= 0.6 * a for a, b in zip(errors, errors[1:])), errors  # converges, at least linearly
-    assert errors[-1] < 0.02 * exact and errors[-1] < 1e-3, (errors, exact)
+    assert errors[-1] < 1e-3, (errors, exact)
+    extrapolated = 2 * areas[-1] - areas[-2]
+    assert abs(extrapolated - exact) < 0.01 * exact, (areas, extrapolated, exact)
 
 
 # ---------------------------------------------------------------- gradients (float64)
@@ -377,7 +418,10 @@ def test_double_two_openings_merge_with_a_jump(outline, runs):
     merge = int(two.max()) + 1
     assert n[merge] == 1 and np.all(n[merge:] == 1) and np.all(n[: two.min()] == 0), n
     dw, da = np.diff(w), np.diff(a)
-    jump_w, jump_a = dw[merge - 1], da[merge - 1]
+    # the width jumps in the merge frame; the area over it and the next, as the freed lips spring
+    # apart (measured: 0.0155 → 0.045 → 0.095 W²)
+    jump_w, jump_a = dw[merge - 1], a[merge + 1] - a[merge - 1]
     assert jump_w > 0.2 and jump_a > 2 * a[merge - 1], (w, a)
+    assert jump_a > 2 * np.delete(np.abs(da), [merge - 1, merge]).max(), a
     others = np.delete(np.abs(dw), merge - 1)
     assert jump_w > 2 * others.max(), dw  # the merge is the largest width change by far
