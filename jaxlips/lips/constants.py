@@ -44,7 +44,7 @@ DEFAULT_LAMBDA_MAX = 1.8
 DEFAULT_TAU = 0.03
 #: T_f (s): the saliva breaks on its stretch low-pass filtered over this time (first order), not on
 #: the stretch of each step (:mod:`jaxlips.lips.saliva`): long against the layer's thickness
-#: vibration (a period of ~1.2 ms at the coarse mesh's default step, ≤ 0.1 ms in the reference), short
+#: vibration (a period of ~1.3 ms at the coarse mesh's default step, ≤ 0.1 ms in the reference), short
 #: against a frame (16.7 ms at 60 fps).
 BREAK_FILTER_TIME = 3e-3
 #: The smallest gap between the lips (m) a camera and the analysis' median blur resolve: the soft

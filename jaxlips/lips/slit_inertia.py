@@ -37,12 +37,16 @@ Why this and not the other two (measured on this 2-core CPU, see ``benchmarks/be
   1.8e-4 s, paper 3.9e-5 → 1.4e-4 s); what limits it then is the saliva's hourglass control of its
   in-plane mode, which is part of the reference's physics and kept (see :mod:`jaxlips.lips.scene`). The
   per-step cost grows by a gather and a scatter of the pairs; 1 s of ``single`` at paper resolution
-  runs 10.1× faster than the reference (``benchmarks/bench_timestep.py``). With the hard switch every
-  column breaks in the reference's frame or one apart, in the same order (tests/lips/test_timestep.py). The
-  intact layer's stretch mode keeps a period of ~π·√SAFETY·Δt ≈ 1.2 ms, 14 times shorter than a 60 fps
-  frame. How the breaking zipper runs between frames depends on the step in the reference itself (its
-  soft curves move by up to 0.012 W between Δt = 1e-5 and 4e-5 s with smooth damage, by a whole
-  column, 0.14 W, with the hard switch): the scaled curves differ from the reference's by as much.
+  runs 9–10× faster than the reference (``benchmarks/bench_timestep.py``). The intact layer's
+  stretch mode keeps a period of ~π·√SAFETY·Δt ≈ 1.3 ms, 13 times shorter than a 60 fps frame. That
+  the added inertia does not change the metrics needs two things shared by both formulations
+  (:mod:`jaxlips.lips.saliva`, :mod:`jaxlips.lips.simulate`): the layer breaks on its stretch filtered
+  over 3 ms, not on the peaks of its thickness vibration, which the added inertia slows (with the raw
+  stretch the coarse ``single``'s smooth width differed from the reference's by 0.14 W and paper-mesh
+  columns broke up to 13 frames apart); and the damage acts in the step it is reached (a step's lag
+  delayed the scaled opening by 0.02 W in height). With both, on the coarse mesh every column breaks
+  in the reference's frame or one apart with no pair in the opposite order, and the smooth curves
+  agree within 0.004 W and 0.0014 W² (tests/lips/test_timestep.py).
 * (b) subcycling the layer's nodes at a smaller step inside each tissue step: those nodes are the lip
   surfaces themselves (the whole inner face of both lips), so each tissue step would evaluate the
   saliva and its adjacent tissue row ~10 times, with the tissue force held across substeps; it keeps
