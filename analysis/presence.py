@@ -13,7 +13,7 @@ with a given box, the calibration window's frames whose mean colour is skin-like
 * for colour video only (reference chroma more than 6 from grey), the chroma distance
   ``hypot(Cr - Cr_ref, Cb - Cb_ref) <= CHROMA_TOL``.
 
-Measured (hand-placed boxes): over each GRID clip the box's mean chroma stays within 6.6 of its
+Measured (hand-placed boxes, the plain mean of the box): over each GRID clip the box's mean chroma stays within 6.6 of its
 median (1.4-6.6 per clip, openings and teeth included), over the py-feat face frames within 1.7
 (smiles included), while the nearest py-feat title-card frame is 11.5 away and black frames are
 at Y ~ 0. With the auto box's rest frames as reference no frame of any GRID clip, of the TaL
@@ -33,6 +33,10 @@ __all__ = ["Reference", "box_colour", "reference_colour", "is_visible"]
 BRIGHTNESS_TOL = 0.5
 CHROMA_TOL = 8.0
 GREY_CHROMA = 6.0
+#: Pixels darker than this grey level are the mouth's cavity, not its colour (:func:`box_colour`).
+DARK_Y = 40
+#: The share of a crop's pixels that must be brighter than :data:`DARK_Y` for the cavity to be left out.
+MIN_LIT = 0.25
 
 
 @dataclass(frozen=True)
@@ -50,10 +54,18 @@ class Reference:
 
 def box_colour(crop: np.ndarray) -> tuple[float, float, float]:
     """Mean (Y, Cr, Cb) of a BGR crop (h, w, 3) uint8 (of every ``h // 32``-th row of tall crops:
-    the same mean to well under a grey level, for a fraction of the memory read)."""
+    the same mean to well under a grey level, for a fraction of the memory read), over its pixels
+    brighter than :data:`DARK_Y`: the mouth's dark cavity is left out, so that a wide opening in a
+    tight box does not move the colour away from the mouth's (a simulated mouth open to 0.98 of its
+    width in its natural box moved 9 in chroma, beyond :data:`CHROMA_TOL`, and was reported as
+    gone). A crop with fewer than :data:`MIN_LIT` of its pixels that bright (a black frame) keeps
+    its plain mean, which the brightness test rejects."""
     step = crop.shape[0] // 32
-    view = crop[::step] if step > 1 else crop
-    b, g, r, _ = cv2.mean(view)
+    view = np.ascontiguousarray(crop[::step] if step > 1 else crop)
+    grey = cv2.cvtColor(view, cv2.COLOR_BGR2GRAY) if view.ndim == 3 and view.shape[2] == 3 else view
+    lit = (grey >= DARK_Y).astype(np.uint8)
+    enough = cv2.countNonZero(lit) >= MIN_LIT * lit.size
+    b, g, r, _ = cv2.mean(view, mask=lit) if enough else cv2.mean(view)
     y = 0.299 * r + 0.587 * g + 0.114 * b
     return y, (r - y) * 0.713 + 128.0, (b - y) * 0.564 + 128.0
 

@@ -425,3 +425,32 @@ def test_double_two_openings_merge_with_a_jump(outline, runs):
     assert jump_a > 2 * np.delete(np.abs(da), [merge - 1, merge]).max(), a
     others = np.delete(np.abs(dw), merge - 1)
     assert jump_w > 2 * others.max(), dw  # the merge is the largest width change by far
+
+
+@pytest.mark.parametrize("resolution", ["coarse"])
+def test_the_double_preset_video_shows_two_openings_then_one(resolution, tmp_path):
+    """``double`` as a user runs it (the preset's time course, hard switch, float32), rendered and
+    measured by the analysis' default method with the natural box: two openings from early on, one
+    from the frame the state merges (within a frame), frames 40–50 at 60 fps (issue #16). Coarse
+    mesh only: on the paper mesh's render the default method finds its mouth line 42 px off (no
+    opening at all), and the paper's threshold method sees one opening from frame 15 on, the central
+    bridge being a strand across a visible gap there (the soft metrics see the same); not met."""
+    from analysis import extract
+    from jaxlips import count_openings, open_segments
+
+    mesh = mouth_mesh(resolution)
+    scene, _ = scenario_scene("double", mesh)
+    tr = simulate(scene, n_frames=52)
+    n_state = count_openings(open_segments(scene, tr.gap, tr.damage))  # frame i + 1
+    merge_state = int(np.flatnonzero(n_state == 2).max()) + 2  # the first frame with one, from frame 1
+    pos, dam, _ = tr.with_rest()
+    cam = Camera.around_mouth(mesh, MOUTH_PX)
+    path = tmp_path / "double.mp4"
+    write_video(path, render_frames(mesh, pos, dam, cam), FPS)
+    c = extract(str(path), box=natural_box(mesh, cam), fps=FPS)
+    n = np.asarray(c.count)  # frame 0 is the rest frame
+    two = np.flatnonzero(n == 2)
+    assert len(two) >= 20 and two.min() <= 16, n
+    merge = int(two.max()) + 1
+    assert 40 <= merge <= 50 and abs(merge - merge_state) <= 1, (n, merge_state)
+    assert np.all(n[merge:] == 1), n
