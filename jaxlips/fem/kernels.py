@@ -14,7 +14,10 @@ from jaxtyping import Array, ArrayLike, Float
 from jaxlips.fem.materials import det3, neo_hookean_pk1
 from jaxlips.fem.model import TLEDModel
 
-__all__ = ["ElementKernel", "kernel_force", "kernel_force_with", "internal_force", "deformation_gradient", "strain_energy", "lumped_mass"]
+__all__ = [
+    "ElementKernel", "kernel_force", "kernel_force_with", "internal_force", "deformation_gradient", "strain_energy",
+    "lumped_mass",
+]
 
 
 class ElementKernel(eqx.Module):
@@ -109,10 +112,8 @@ def _assemble_component(k: ElementKernel, values: list[Array]) -> Array:
 def kernel_force(k: ElementKernel, u_t: Array, element_scale: Array | None = None) -> tuple[Array, Array]:
     """Internal force (3, N) and the deformation gradients (3, 3, E) at displacement u_t (3, N);
     ``element_scale`` (E,) multiplies each element's elastic and hourglass forces."""
-    u_e = _corners(k, u_t)
-    f_def = _deformation_gradient(k, u_e)
-    fe = _element_forces(k, u_e, f_def, element_scale)
-    return jnp.stack([_assemble_component(k, [fe[i, a] for a in range(8)]) for i in range(3)]), f_def
+    force, f_def, _ = kernel_force_with(k, u_t, lambda f: (element_scale, None))
+    return force, f_def
 
 
 def kernel_force_with(k: ElementKernel, u_t: Array, scale_of) -> tuple[Array, Array, object]:

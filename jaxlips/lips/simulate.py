@@ -3,8 +3,9 @@
 Order within one step n (t = nΔt): the deformation gradients at u_n; the layer's filtered stretch
 λ̄_n = λ̄_{n−1} + (1 − e^(−Δt/T_f))(λ(u_n) − λ̄_{n−1}) and the damage
 d_n = max(d_{n−1}, σ((λ̄_n − λ_c(t_n))/τ)) (:mod:`jaxlips.lips.saliva`); the internal force with the
-saliva scaled by (1 − d_n) (the damage acts in the step it is reached: with a one-step lag the scaled
-formulation's opening trailed the reference's by 0.022 W in height on the coarse ``double``, 0.0014 W without);
+saliva scaled by (1 − d_n) (the damage acts in the step it is reached: with a one-step lag the
+scaled formulation's opening trailed the reference's by 0.022 W in height on the coarse ``double``,
+0.0014 W without);
 the central-difference update (:func:`jaxlips.fem.integrator.central_difference`: lumped, then the
 slit pairs' 2×2 correction with β scaled by (1 − d_{n−1})).
 Where the saliva is broken, lip–lip contact adds its force, and where the lips touch again the
