@@ -13,6 +13,18 @@ lumped masses, Δt = 1e-5 s), side by side in one run.
    against itself at twice its step; ``--break-filter-time 0`` runs both on the raw stretch.
 3. The stable step (power iteration, :func:`jaxlips.lips.timestep.stable_time_step`) of each scene.
 
+Measured (2-vCPU CPU, session 11, ``--resolutions coarse,medium,paper --reference-at 2e-5``, one core):
+1 s of paper ``single`` 3.71 s scaled against 37.28 s reference (10.1×). Hard switch, every mesh
+and preset: no pair of elements in opposite order, every column within one frame, ``double``'s two
+openings (coarse frames 14–43, medium 11–42, paper 9–41) the same. Smooth soft curves, largest
+per-frame |dW|, |dH| (W), |dA| (W²), scaled vs reference (reference at 2e-5 s vs 1e-5 s):
+coarse single 0.0008 0.0027 0.0013 (0.0001 0.0003 0.0001), double 0.249 0.017 0.034 (0.025 0.0008
+0.0005: its corners break a frame apart under the second pull); medium single 0.0135 0.0023 0.0008
+(0.0034 0.0004 0.0003), double 0.027 0.0058 0.0067 (0.0050 0.0010 0.0015); paper single 0.0063
+0.0039 0.0054 (0.0061 0.0029 0.0027), double 0.0051 0.0013 0.0010 (0.0049 0.0007 0.0004); nonsticky
+0 everywhere. With ``--break-filter-time 0`` (paper): single 20 inversions, break frames up to 14
+apart, 0.150 0.011 0.013; double 0.024 0.0096 0.0063.
+
 ``--timing-resolution``/``--timing-duration`` (default paper, 1 s) size the speed run (a quick check:
 ``--timing-resolution coarse --timing-duration 0.05 --resolutions coarse --duration 0.05``).
 """
