@@ -13,6 +13,11 @@ Run by hand (needs scipy: ``.venv/bin/pip install scipy``):
     .venv/bin/python benchmarks/bench_fit.py --mesh paper     # paper mesh: LM only
     .venv/bin/python benchmarks/bench_fit.py --tangents       # Jacobian cost (vmap) against a forward run, per mesh
     .venv/bin/python benchmarks/bench_fit.py --tangents --mesh paper   # the paper mesh only
+
+Measured (2-vCPU CPU, one core, the other busy): ``--mesh paper --only lm`` at session 11 (the
+stretch filter of ``jaxlips.lips.saliva``): converged, glue −2.5 %, evaporation +0.6 %, 35
+iterations, 165 simulation-equivalents, 629–700 s wall; at session 10 it stopped at −9.8 % / −9.6 %
+after 11 iterations (340 s).
 """
 
 from __future__ import annotations
