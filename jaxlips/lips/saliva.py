@@ -18,8 +18,9 @@ thickness vibration (excited by every neighbouring break), which no frame resolv
 depend on the time step and the formulation; with the damage ratchet below they decided which column
 broke when. Measured (float64, 24 frames, scaled at the default step against the reference at
 1e-5 s, ``benchmarks/bench_timestep.py``): on the coarse mesh the smooth ``single``'s width differed
-by 0.141 W with the raw stretch, 0.001 W filtered; on the paper mesh hard-switch break frames
-differed by up to 13 frames, now ≤ 1. T_f is long against that vibration (its period is ~1.3 ms at
+by 0.141 W with the raw stretch, 0.001 W filtered; on the paper mesh (0.85 s of ``single``) the
+hard switch's break frames differed by up to 14 frames with 20 pairs of elements breaking in opposite
+orders, now by ≤ 1 with none. T_f is long against that vibration (its period is ~1.3 ms at
 the coarse mesh's default step, ~0.6 ms on the paper mesh, ≤ 0.1 ms in the reference) and short
 against a frame (16.7 ms at 60 fps); 2 ms gave the same agreement on the coarse mesh and a little
 less on the paper mesh. ``break_filter_time=0`` (:func:`~jaxlips.lips.scene.make_scene`) is the raw
