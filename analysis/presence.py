@@ -13,12 +13,12 @@ with a given box, the calibration window's frames whose mean colour is skin-like
 * for colour video only (reference chroma more than 6 from grey), the chroma distance
   ``hypot(Cr - Cr_ref, Cb - Cb_ref) <= CHROMA_TOL``.
 
-Measured (hand-placed boxes, the plain mean of the box): over each GRID clip the box's mean chroma stays within 6.6 of its
-median (1.4-6.6 per clip, openings and teeth included), over the py-feat face frames within 1.7
-(smiles included), while the nearest py-feat title-card frame is 11.5 away and black frames are
-at Y ~ 0. With the auto box's rest frames as reference no frame of any GRID clip, of the TaL
-close-up or of the py-feat face portions is rejected. Greyscale video (the TaL close-up) is
-judged on brightness only.
+Measured (hand-placed boxes, the plain mean of the box): over each GRID clip the box's mean chroma
+stays within 6.6 of its median (1.4-6.6 per clip, openings and teeth included), over the py-feat
+face frames within 1.7 (smiles included), while the nearest py-feat title-card frame is 11.5 away
+and black frames are at Y ~ 0. With the auto box's rest frames as reference no frame of any GRID
+clip, of the TaL close-up or of the py-feat face portions is rejected. Greyscale video (the TaL
+close-up) is judged on brightness only.
 """
 
 from __future__ import annotations

@@ -180,9 +180,10 @@ def transition_frames(mesh, pos, dam, curves, pixel):
     with gap > VISIBLE_GAP) is less than RESOLVED_KERNELS median kernels high, or when no segment is
     open but the free lips are parted beyond ``closed_gap_limit``."""
     kernel_m = curves.info["kernel"] * curves.info["shrink_factor"] * pixel
-    limit = closed_gap_limit(MouthOutline.of(mesh), curves, pixel)
+    outline = MouthOutline.of(mesh)
+    limit = closed_gap_limit(outline, curves, pixel)
     n_seg = len(mesh.upper_contour) - 1
-    slits = broken_slits_beside_openings(MouthOutline.of(mesh), pos, dam)
+    slits = broken_slits_beside_openings(outline, pos, dam)
     out = []
     for f, (x, d) in enumerate(zip(pos, dam)):
         if slits[f]:
