@@ -5,14 +5,32 @@ over log g ∈ [0.04, 0.16] × log φ ∈ [40, 200] /s, inside the range the sta
 measured with OpenCV and fitted from a start 2× off in g and φ, the muscle gain from its default
 (the built-in demo's chain,
 :func:`fitting.orchestrate.fit_clip` with ``truth``). Each clip's final Jacobian and residuals are
-kept, so every covariance method of :mod:`fitting.covariance` is scored on the same fits: the
-coverage is the share of clips whose truth lies within ±2 SE (in log space, where the fit works).
+kept, with the shifts of the measurement's systematic term (:mod:`fitting.systematic`: three renders
+of the fitted mouth), so every covariance method of :mod:`fitting.covariance` is scored on the same
+fits, with and without that term: the coverage is the share of clips whose truth lies within ±2 SE
+(in log space, where the fit works).
 
-    python benchmarks/coverage_study.py --out /tmp/coverage --clips 20 --part 0/2   # one core
-    python benchmarks/coverage_study.py --out /tmp/coverage --clips 20 --part 1/2   # the other
+    python benchmarks/coverage_study.py --out /tmp/coverage --clips 40 --part 0/2   # one core
+    python benchmarks/coverage_study.py --out /tmp/coverage --clips 40 --part 1/2   # the other
     python benchmarks/coverage_study.py --out /tmp/coverage --summarize             # table + figure
 
-A clip already in ``--out`` is not fitted again.
+A clip already in ``--out`` is not fitted again; ``--add-shifts`` (with ``--part``) adds the
+systematic shifts to clips fitted without them.
+
+Measured (this code, 2-core CPU, float32, coarse mouth; clips 0–19 fitted first, 20–39 afterwards):
+
+    share within ±2 SE     glue strength   evaporation rate
+    hac                    75 %            62 %
+    ar1                    62 %            55 %
+    gauss-newton           50 %            45 %
+    hac+render (default)   90 %            85 %     (clips 0-19: 95 % / 90 %; 20-39: 85 % / 80 %)
+    ar1+render             88 %            82 %
+    gauss-newton+render    88 %            80 %
+
+|relative error| median 0.9 % (glue) and 0.6 % (evaporation); 40/40 converged; 49 s per clip
+(median). Four fits ended in another basin of the loss (clips 13, 28, 34: 12–28 % off in glue;
+clip 25: 11 %), the start search and its three LM runs having missed the truth's; they are most of
+the misses left.
 """
 
 from __future__ import annotations
@@ -60,9 +78,37 @@ def run_clip(i: int, out: Path, resolution: str, names: tuple[str, ...] | None =
            "iterations": r.iterations, "simulations": r.n_simulations, "wall_s": time.perf_counter() - t0,
            "names": list(r.names), "loss": r.loss, "lm_starts": r.extra.get("lm_starts", []),
            "dof": int(r.residuals.size - len(r.names))}
-    np.savez(path, jacobian=r.jacobian, residuals=r.residuals, row=json.dumps(row))
+    shifts = np.asarray(r.extra.get("systematic_shifts", np.zeros((0, len(r.names)))), np.float64)
+    np.savez(path, jacobian=r.jacobian, residuals=r.residuals, shifts=shifts, row=json.dumps(row))
     print(f"clip {i}: " + ", ".join(f"{n} {r.values[n]:.4g} ± {r.stderr[n]:.2g} (true {truth[n]:.4g})"
                                     for n in SAL) + f"  [{row['wall_s']:.0f} s]", flush=True)
+
+
+def add_shifts(out: Path, resolution: str, part: tuple[int, int] = (0, 1)) -> None:
+    """The measurement's systematic shifts (:mod:`fitting.systematic`) of clips fitted without them
+    (a study run before they existed), from their fitted values; written into their files."""
+    from fitting.problem import fit_scene, make_problem
+    from fitting.synthetic import synthetic_video
+    from fitting.systematic import systematic_shifts
+    from jaxlips.lips.mesh import mouth_mesh
+
+    mesh = mouth_mesh(resolution)
+    for p in sorted(out.glob("clip_*.npz")):
+        z = dict(np.load(p))
+        row = json.loads(str(z["row"]))
+        if z.get("shifts") is not None and z["shifts"].size or row["clip"] % part[1] != part[0]:
+            continue
+        renders = {}
+
+        def measure(values, phase):
+            if phase not in renders:
+                renders[phase] = synthetic_video(resolution=mesh, truth=values, phase=phase).target
+            return renders[phase]
+
+        problem = make_problem(fit_scene("single", mesh, fps=60.0), measure(row["values"], 0.0), row["names"])
+        z["shifts"] = systematic_shifts(problem, row["values"], measure)
+        np.savez(p, **z)
+        print(f"clip {row['clip']}: shifts {np.round(100 * z['shifts'][:, :2], 2).tolist()} %", flush=True)
 
 
 def summarize(out: Path) -> dict:
@@ -73,17 +119,24 @@ def summarize(out: Path) -> dict:
         z = np.load(p)
         row = json.loads(str(z["row"]))
         row["jac"], row["res"] = z["jacobian"], z["residuals"]
+        row["shifts"] = z["shifts"] if "shifts" in z and z["shifts"].size else None
         rows.append(row)
     if not rows:
         raise SystemExit(f"no clips in {out}")
-    methods = {m: dict(method=m) for m in METHODS}
+    from fitting.systematic import systematic_covariance
+
+    methods = {m: (m, False) for m in METHODS}
+    if all(r["shifts"] is not None for r in rows):
+        methods.update({f"{m}+render": (m, True) for m in METHODS})
     table = {}
     zs = {}
-    for label, kw in methods.items():
+    for label, (method, render) in methods.items():
         hits = {n: [] for n in SAL}
         zs[label] = {n: [] for n in SAL}
         for row in rows:
-            cov = covariance(row["jac"], row["res"], blocks=3, **kw)
+            cov = covariance(row["jac"], row["res"], blocks=3, method=method)
+            if render:
+                cov = cov + systematic_covariance(row["shifts"])
             for n in SAL:
                 k = row["names"].index(n)
                 se = float(np.sqrt(cov[k, k])) if np.isfinite(cov[k, k]) else np.inf
@@ -92,10 +145,12 @@ def summarize(out: Path) -> dict:
                 hits[n].append(abs(z) <= 2.0)
         table[label] = {n: float(np.mean(h)) for n, h in hits.items()}
     n = len(rows)
-    print("clip  true g   fitted g  z(ar1)   true φ   fitted φ  z(ar1)  converged")
+    best = "hac+render" if "hac+render" in zs else "hac"
+    print(f"clip  true g   fitted g  z(hac) z({best})   true φ   fitted φ  z(hac) z({best})  converged")
     for j, row in enumerate(rows):
-        print(f"{row['clip']:4d}  {row['truth'][SAL[0]]:.4f}  {row['values'][SAL[0]]:.4f}  {zs['ar1'][SAL[0]][j]:+6.2f}  "
-              f"{row['truth'][SAL[1]]:7.2f}  {row['values'][SAL[1]]:8.2f}  {zs['ar1'][SAL[1]][j]:+6.2f}  {row['converged']}")
+        print(f"{row['clip']:4d}  {row['truth'][SAL[0]]:.4f}  {row['values'][SAL[0]]:.4f}  {zs['hac'][SAL[0]][j]:+6.2f} "
+              f"{zs[best][SAL[0]][j]:+6.2f}  {row['truth'][SAL[1]]:7.2f}  {row['values'][SAL[1]]:8.2f}  "
+              f"{zs['hac'][SAL[1]][j]:+6.2f} {zs[best][SAL[1]][j]:+6.2f}  {row['converged']}")
     print(f"{n} clips; share with the truth within ±2 SE (log space):")
     for label, cov in table.items():
         print(f"  {label:14s} " + "  ".join(f"{k} {100 * v:.0f} %" for k, v in cov.items()))
@@ -111,7 +166,8 @@ def summarize(out: Path) -> dict:
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
     for ax, name in zip(axes, SAL):
-        for j, (label, mark) in enumerate((("ar1", "o"), ("hac", "s"), ("gauss-newton", "x"))):
+        shown = (("hac", "s"), ("gauss-newton", "x")) + ((("hac+render", "o"),) if "hac+render" in zs else (("ar1", "o"),))
+        for j, (label, mark) in enumerate(shown):
             z = np.clip(zs[label][name], -30, 30)
             ax.plot(np.arange(n) + 0.15 * j, z, mark, label=f"{label}: {100 * table[label][name]:.0f} % within ±2")
         ax.axhspan(-2, 2, color="0.9")
@@ -135,12 +191,17 @@ def main(argv=None) -> int:
     ap.add_argument("--fit", default=None, help="comma-separated fitted parameters (default the demo's: "
                     "glue_strength,evaporation_rate,muscle_gain)")
     ap.add_argument("--summarize", action="store_true")
+    ap.add_argument("--add-shifts", action="store_true",
+                    help="compute the measurement's systematic shifts of clips fitted without them (with --part)")
     a = ap.parse_args(argv)
     a.out.mkdir(parents=True, exist_ok=True)
     if a.summarize:
         summarize(a.out)
         return 0
     k, n = (int(x) for x in a.part.split("/"))
+    if a.add_shifts:
+        add_shifts(a.out, a.resolution, (k, n))
+        return 0
     for i in range(a.clips):
         if i % n == k:
             run_clip(i, a.out, a.resolution, tuple(a.fit.split(",")) if a.fit else None)

@@ -21,13 +21,16 @@ Two estimates of the covariance of the unknowns θ from the Jacobian J (M × P) 
 Which one: on regressions with AR(1) residuals of known truth (``tests/fitting/test_covariance.py``,
 ρ = 0.85, 40 frames × 3 metrics) ±2 SE covered the truth 44 % of the time with ``"gauss-newton"``,
 60 % with ``"hac"`` (the Bartlett kernel truncates a long correlation: the known small-sample
-failure of HAC) and 86 % with ``"ar1"``. On the fits of 20 synthetic clips through the whole
+failure of HAC) and 86 % with ``"ar1"``. On the fits of 40 synthetic clips through the whole
 render → OpenCV → fit chain (``benchmarks/coverage_study.py``) the residuals are not an AR(1)
 process (lag-1 correlations −0.5 to 0.8, a few large misfits where a column breaks a frame early or
-late) and ``"hac"`` covered most often: glue strength 50 %, evaporation rate 55 % (``"ar1"`` 40 % /
-45 %, ``"gauss-newton"`` 40 % / 35 %), so it is the default. **None reaches the 95 % it claims**:
-most of each clip's error is a systematic misfit of the measured curves that the fit absorbs into the
-parameters and that no estimate from the residuals' size and correlation can see.
+late) and ``"hac"`` covered most often: glue strength 75 %, evaporation rate 62 % (``"ar1"`` 62 % /
+55 %, ``"gauss-newton"`` 50 % / 45 %), so it is the default. None of them reaches the 95 % it claims
+alone: most of each clip's error is a systematic misfit of the measured curves that the fit absorbs
+into the parameters and that no estimate from the residuals' size and correlation can see. That part
+is estimated by rendering the fitted mouth and measuring it again (:mod:`fitting.systematic`, added
+by ``standard_errors(..., systematic=)``; ``jaxlips fit`` does it by default): with it ``"hac"``
+covered 90 % and 85 %.
 
 Both go through the singular values of J: a direction the residuals do not depend on (a singular value
 at the round-off level of the largest) has infinite variance, so a parameter the data do not
@@ -128,11 +131,16 @@ def covariance(jac: np.ndarray, res: np.ndarray, *, method: str = DEFAULT_METHOD
 
 
 def standard_errors(jac: np.ndarray, res: np.ndarray, names, values: dict[str, float], positive, *,
-                    method: str = DEFAULT_METHOD, blocks: int = 1, penalty_rows: int = 0) -> tuple[dict, np.ndarray]:
+                    method: str = DEFAULT_METHOD, blocks: int = 1, penalty_rows: int = 0,
+                    systematic: np.ndarray | None = None) -> tuple[dict, np.ndarray]:
     """Standard errors of the natural values (delta method: value · SE(log value) for the positive
     ones) and the correlation matrix, from the Jacobian w.r.t. the unknowns (in ``names`` order);
-    ``method``, ``blocks``, ``penalty_rows``: :func:`covariance`."""
+    ``method``, ``blocks``, ``penalty_rows``: :func:`covariance`. ``systematic``: a (P, P) covariance
+    of the measurement's systematic error in the unknowns, added to the residuals' one
+    (:func:`fitting.systematic.systematic_covariance`)."""
     cov = covariance(jac, res, method=method, blocks=blocks, penalty_rows=penalty_rows)
+    if systematic is not None:
+        cov = cov + np.asarray(systematic, np.float64)
     se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(se, se)

@@ -353,6 +353,7 @@ def fit_clip(
     extra: dict | None = None,
     truth: dict[str, float] | None = None,
     stderr_method: str = DEFAULT_METHOD,
+    systematic: bool = True,
     starts: int = DEFAULT_STARTS,
     whole_clip: bool = False,
     glue_profile: int = 0,
@@ -379,6 +380,9 @@ def fit_clip(
         progress: report on stderr. extra: more entries for ``result.extra`` (and ``params.json``).
         truth: the synthetic demo's true values (default :data:`fitting.synthetic.TRUE_PARAMETERS`).
         stderr_method: the standard errors' covariance method (:data:`fitting.covariance.METHODS`).
+        systematic: add the measurement's systematic error to the error bars (:mod:`fitting.systematic`:
+            renders of the fitted mouth measured as the video was); for a video or the demo, not for a
+            curves CSV (no pixels to measure again), a whole clip or a glue profile.
         starts: LM runs from the start search's best distinct points (:func:`fit`).
         whole_clip: fit every opening and closure of the clip (or of ``window``) at once, with a
             muscle activation a(t) over it (:func:`fitting.clip.fit_whole_clip`); the demo then renders
@@ -433,6 +437,10 @@ def fit_clip(
         demo = dict(scenario="speech", duration=3.0) if whole_clip else dict(scenario=scenario)
         sv = synthetic_video(**demo, resolution=mesh, dtype=jdtype, dt_max=dt_max, rise=rise, truth=given_truth)
         target, fps, truth = sv.target, sv.fps, sv.truth
+
+        def measure(values, phase):  # the demo's render of other values, by a camera at another phase
+            return synthetic_video(**demo, resolution=mesh, dtype=jdtype, dt_max=dt_max, rise=rise, truth=values,
+                                   phase=phase).target
         names = names or ("glue_strength", "evaporation_rate", "muscle_gain")
         for n, v in truth.items():
             start.setdefault(n, 2.0 * v)
@@ -442,6 +450,7 @@ def fit_clip(
         path = Path(source)
         if not path.exists():
             raise FitError(f"no such file: {path}")
+        measure = None
         if path.suffix.lower() == ".csv":
             curves = read_csv(path)
         else:
@@ -449,6 +458,7 @@ def fit_clip(
             method = method or ("threshold" if thr != "auto" else "lips")
             _say(progress, f"extracting the mouth-opening curves of {path} (method {method}) ...")
             curves = extract(path, box=box, method=method, threshold=thr, teeth=teeth, hull=hull)
+            mouth_px, how = int(curves.info["box"][2]), dict(method=method, threshold=thr, teeth=teeth, hull=hull)
         target = Target.from_curves(curves, source=str(path))
         fps = float(np.clip(round(1.0 / np.median(np.diff(target.t))), 10, 120))
         names = names or DEFAULT_NAMES
@@ -458,7 +468,12 @@ def fit_clip(
                  "(give --from/--duration to choose another)")
     if window is not None:
         target = target.window(*window)
-    if whole_clip:
+    if source is not None and measure is None and path.suffix.lower() != ".csv":
+        def measure(values, phase):  # our render of ``values`` at the video's mouth size, frame rate and window
+            sv = synthetic_video(scenario=scenario, resolution=mesh, dtype=jdtype, dt_max=dt_max, rise=rise,
+                                 truth=values, phase=phase, fps=fps, mouth_px=mouth_px, duration=target.end + 1.0 / fps,
+                                 **how)
+            return sv.target.window(target.start - phase / fps, target.end - target.start)
         from .clip import fit_whole_clip
 
         tol = dict(tolerance=tolerance)
@@ -507,6 +522,12 @@ def fit_clip(
     tol = dict(rtol=tolerance, atol=tolerance)
     result = fit(problem, start, max_steps=max_steps, search=search, progress=progress,
                  covariance_method=stderr_method, starts=starts, **tol)
+    if systematic and measure is not None and not glue_profile:
+        from .systematic import PHASES, systematic_shifts, with_systematic
+
+        _say(progress, f"error bars: the measurement's systematic error, from {len(PHASES)} renders of the fitted mouth "
+             "measured as the video was (fitting.systematic)")
+        result = with_systematic(result, problem, systematic_shifts(problem, result.values, measure))
     if progress:
         print(result.summary())
     info: dict = {"window": list(window) if window is not None else None, "simulation_start": origin}

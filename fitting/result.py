@@ -13,7 +13,7 @@ from jaxlips.io.json_file import jsonable
 
 from .target import FITTED_METRICS
 
-__all__ = ["FitResult"]
+__all__ = ["FitResult", "RENDER_SUFFIX"]
 
 #: how params.json names each covariance method (fitting.covariance)
 _METHOD_TEXT = {
@@ -23,6 +23,18 @@ _METHOD_TEXT = {
            "bandwidth; fitting.covariance)",
     "gauss-newton": "gauss-newton: s^2 (J^T J)^-1, independent residuals (fitting.covariance)",
 }
+
+#: the suffix of a method whose error bars add the measurement's systematic term (fitting.systematic)
+RENDER_SUFFIX = "+render"
+
+
+def _method_text(method: str, renders: int | None) -> str:
+    base = method.removesuffix(RENDER_SUFFIX)
+    text = _METHOD_TEXT.get(base, base)
+    if method.endswith(RENDER_SUFFIX):
+        text += (f"; plus the measurement's systematic error, from {renders} renders of the fitted mouth measured "
+                 "the same way (fitting.systematic)")
+    return text
 
 
 @dataclass
@@ -87,7 +99,7 @@ class FitResult:
         out.update(
             parameters=list(self.names),
             start=self.start,
-            stderr_method=_METHOD_TEXT.get(self.stderr_method, self.stderr_method),
+            stderr_method=_method_text(self.stderr_method, self.extra.get("systematic_renders")),
             correlation=np.asarray(self.correlation).tolist(),
             converged=self.converged,
             message=self.message,

@@ -7,6 +7,7 @@ by the mouth box), so recovering the parameters from it tests the fitter honestl
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -56,14 +57,23 @@ def synthetic_video(
     dt_max: float | None = None,
     rise: float = OPENING_RISE,
     method: str = "threshold",
+    threshold="auto",
+    teeth: bool = False,
+    hull: bool = False,
     activation=None,
     glue_profile=None,
+    phase: float = 0.0,
 ) -> SyntheticVideo:
     """Simulate ``scenario`` with ``truth`` (glue_strength, evaporation_rate, optionally onset and
     muscle_gain; ``activation``: (times, values) rows of a(t) instead of the preset's;
     ``glue_profile``: (x, g) rows of the glue along the mouth line, its mean then ``truth``'s glue
     strength if given), render it (mouth ``mouth_px`` wide) and extract its curves with :mod:`analysis`
-    (box: the rendered mouth's natural box). ``video``: also write the frames as an MP4 there."""
+    (box: the rendered mouth's natural box; ``method``, ``threshold``, ``teeth``, ``hull``: as
+    :func:`analysis.extract`). ``video``: also write the frames as an MP4 there.
+    ``phase`` (in [0, 1), frames): the camera's frames fall that fraction of a frame before the frame
+    grid of the clip's clock — the simulation starts at rest at −phase/fps, the muscles still start at
+    their onset — and the target keeps those times (its first frame at −phase/fps): the same mouth
+    filmed by a camera started at another instant (:mod:`fitting.systematic`)."""
     from analysis import extract
 
     truth = dict(TRUE_PARAMETERS if truth is None else truth)
@@ -74,8 +84,13 @@ def synthetic_video(
         extra["onset"] = truth["onset"]
     if "muscle_gain" in truth:
         extra["muscle_gain"] = truth["muscle_gain"]
+    if not 0.0 <= phase < 1.0:
+        raise ValueError(f"phase must be in [0, 1) frames, got {phase}")
     scene = fit_scene(scenario, mesh, fps=fps, dtype=dtype, dt_max=dt_max, rise=rise, activation=activation,
                       glue_profile=glue_profile, **overrides, **extra)
+    origin = -phase / fps
+    if phase:
+        scene = scene.starting_at(origin)
     # the first video frame is the mouth at rest (t = 0), then one frame per simulated frame
     positions, damage, _ = simulate(scene, duration).with_rest()
     camera = Camera.around_mouth(mesh, mouth_px)
@@ -85,14 +100,18 @@ def synthetic_video(
     if video is not None:
         path = Path(video)
         write_video(path, frames, fps)
-    times = np.arange(len(frames)) / fps
+    times = origin + np.arange(len(frames)) / fps
     # Our renders show a dark cavity and no teeth, which the paper's threshold measures as the soft
     # metrics do (within ~1 px; the measurement model's insets were calibrated on it). The inner-lip
     # method (analysis' default, for real mouths) measured the paper mesh's renders 0.05 W high and
     # 0.16 W narrow at this session's state, so the synthetic targets keep the threshold.
-    curves = extract(list(zip(times, frames)), box=box, fps=fps, check_mouth=False, method=method)
+    curves = extract(list(zip(times, frames)), box=box, fps=fps, check_mouth=False, method=method, threshold=threshold,
+                     teeth=teeth, hull=hull)
+    target = Target.from_curves(curves, source=f"synthetic {scenario} mouth")
+    if phase:  # from_curves starts the clock at the first frame: keep the camera's times instead
+        target = dataclasses.replace(target, t=target.t + times[0])
     return SyntheticVideo(
-        target=Target.from_curves(curves, source=f"synthetic {scenario} mouth"),
+        target=target,
         curves=curves,
         truth=truth,
         mesh=mesh,

@@ -81,8 +81,10 @@ def add_fit_options(p: argparse.ArgumentParser, *, corpus: bool = False) -> None
     p.add_argument("--stderr", choices=("hac", "ar1", "gauss-newton"), default="hac",
                    help="how the standard errors are estimated: 'hac' (default: Newey-West, residuals correlated "
                         "from frame to frame), 'ar1' (the residuals an AR(1) process) or 'gauss-newton' "
-                        "(independent residuals); on synthetic clips none covers the truth as often as claimed "
-                        "(benchmarks/coverage_study.py)")
+                        "(independent residuals); each plus the measurement's systematic error (below)")
+    p.add_argument("--no-systematic", action="store_true",
+                   help="leave the measurement's systematic error out of the error bars (default: in, from 3 renders "
+                        "of the fitted mouth measured as the video was, fitting.systematic; a curves CSV has none)")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -127,7 +129,7 @@ def clip_options(args: argparse.Namespace) -> dict:
         box=args.box, method=args.method, threshold=args.threshold, teeth=args.teeth, hull=args.hull,
         window=window, rise=args.rise, dt_max=args.dt_max, max_steps=args.max_steps, tolerance=args.tolerance,
         search=not args.no_search, nonsticky=not args.no_nonsticky, dtype=args.dtype, video=args.video,
-        stderr_method=args.stderr, starts=args.starts, whole_clip=args.whole_clip,
+        stderr_method=args.stderr, systematic=not args.no_systematic, starts=args.starts, whole_clip=args.whole_clip,
         glue_profile=args.glue_profile, symmetric=args.symmetric,
     )
 

@@ -9,6 +9,7 @@ import pytest
 from fitting import fit, make_problem
 from fitting.problem import fit_scene, residuals, unknowns
 from fitting.synthetic import synthetic_video
+from fitting.systematic import systematic_shifts, with_systematic
 
 FPS = 60.0
 
@@ -18,7 +19,9 @@ def _recover(glue: float, evaporation: float) -> None:
     the curves smoothed over 2 frames, then LM on the curves as measured from each of their ends);
     coarse mesh, 60 fps, float32, the mesh's default Δt (the same for the synthetic video and the fit).
     The glue strength and evaporation rate must come back within 5 %; the muscle gain is fitted as
-    the nuisance it is on a real video, from its default."""
+    the nuisance it is on a real video, from its default. The error bars with the measurement's
+    systematic term (three renders of the fitted mouth, :mod:`fitting.systematic`, as ``jaxlips fit``
+    reports them) must hold the truth within 2.5 SE (issue #14)."""
     truth = {"glue_strength": glue, "evaporation_rate": evaporation}
     synthetic = synthetic_video(fps=FPS, dtype=jnp.float32, truth=truth)
     scene = fit_scene("single", synthetic.mesh, fps=FPS, dtype=jnp.float32)
@@ -37,6 +40,15 @@ def _recover(glue: float, evaporation: float) -> None:
         rel = result.values[name] / truth[name] - 1
         assert abs(rel) <= 0.05, (name, rel, result.summary())
         assert np.isfinite(result.stderr[name]) and result.stderr[name] > 0
+    def measure(values, phase):  # our render of the fitted mouth, measured the same way
+        return synthetic_video(fps=FPS, dtype=jnp.float32, truth=values, phase=phase).target
+
+    reported = with_systematic(result, problem, systematic_shifts(problem, result.values, measure))
+    for name in ("glue_strength", "evaporation_rate"):
+        z = np.log(result.values[name] / truth[name]) / (reported.stderr[name] / result.values[name])
+        print(f"{name}: {result.values[name]:.5g} ± {reported.stderr[name]:.2g} (residuals alone ± "
+              f"{result.stderr[name]:.2g}), true {truth[name]:.5g}: z = {z:+.2f}")
+        assert abs(z) <= 2.5, (name, z, reported.stderr, result.values)
     ends = result.extra["lm_starts"]
     # 3 coarse runs; the fine stage from those within FINE_STAGE_RATIO of the best coarse loss
     assert len(ends) == 3 and result.extra["coarse_stage_blur_frames"] == 2.0

@@ -14,9 +14,10 @@ import fitting
 from fitting.orchestrate import is_complete
 from fitting.corpus import clip_names, fit_many, population, read_clip_list
 
-#: a fit of two parameters in one LM step on the coarse mesh: cheap, but every part runs
+#: a fit of two parameters in one LM step on the coarse mesh: cheap, but every part of the corpus runs
+#: (the error bars' renders of the fitted mouth are tested with the fit: tests/fitting/test_problem_fit.py)
 OPTIONS = dict(names=("glue_strength", "evaporation_rate"), window=(0.0, None), max_steps=1, search=False,
-               nonsticky=False)
+               nonsticky=False, systematic=False)
 TRUTHS = ({"glue_strength": 0.08, "evaporation_rate": 100.0}, {"glue_strength": 0.1, "evaporation_rate": 60.0})
 
 

@@ -125,6 +125,41 @@ def test_fit_result_residuals_and_stderr_are_those_at_the_fitted_values(problem4
     assert r.n_jacobian_evals + (r.n_residual_evals - 1) >= r.iterations and r.n_jacobian_evals >= 1
 
 
+def test_a_measurement_biased_like_a_parameter_gives_that_parameter_s_shift(problem):
+    """The measurement's systematic term (fitting.systematic): a "render" whose measured curves are
+    those of the mouth with a 0.2 % faster evaporation must give a refit shift of log 1.002 in the
+    evaporation rate (within 5 %; first order: at 1 % the curves already respond 11 % less than
+    linearly) and ~0 in the gain; the error bars then add the mean squared shift to the residuals'
+    variance, in log space."""
+    from fitting.orchestrate import fit
+    from fitting.problem import simulated_curves
+    from fitting.systematic import systematic_shifts, with_systematic
+
+    values = {"evaporation_rate": 100.0, "muscle_gain": float(problem.scene.muscles.gain)}
+    biased = {**values, "evaporation_rate": 1.002 * values["evaporation_rate"]}
+    times, curves = simulated_curves(problem, unknowns(problem, biased))
+    t = np.asarray(problem.t)
+    measured = np.stack([np.interp(t, np.asarray(times), np.asarray(c)) for c in curves])
+    calls = []
+
+    def measure(v, phase):
+        calls.append((dict(v), phase))
+        return Target(t=t, values=measured, count=np.r_[0, np.ones(len(t) - 1)])
+
+    shifts = systematic_shifts(problem, values, measure, phases=(0.0, 0.5))
+    assert [c[1] for c in calls] == [0.0, 0.5] and calls[0][0] == values  # the fitted values, each phase
+    assert shifts.shape == (2, 2) and np.all(shifts[0] == shifts[1])
+    assert shifts[0, 0] == pytest.approx(np.log(1.002), rel=0.05) and abs(shifts[0, 1]) < 0.05 * np.log(1.002)
+
+    r = fit(problem, values, max_steps=1, search=False, progress=False)
+    rs = with_systematic(r, problem, shifts)
+    assert rs.stderr_method == r.stderr_method + "+render" and rs.extra["systematic_renders"] == 2
+    for i, n in enumerate(problem.names):  # both log-fitted: relative errors
+        expected = np.hypot(r.stderr[n] / r.values[n], np.sqrt(np.mean(shifts[:, i] ** 2)))
+        assert rs.stderr[n] / rs.values[n] == pytest.approx(expected, rel=1e-9)
+    assert "renders of the fitted mouth" in rs.to_dict()["stderr_method"]
+
+
 def test_covariance_of_a_linear_model_is_the_textbook_one():
     rng = np.random.default_rng(0)
     jac = rng.normal(size=(50, 2))

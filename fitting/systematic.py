@@ -1,0 +1,113 @@
+"""The measurement's systematic error in a fit: our render of the fitted mouth, measured the same way.
+
+A fit's error has two parts. The scatter of the residuals from frame to frame is what
+:mod:`fitting.covariance` sees. The other part is systematic: the video's curves are the soft
+metrics' curves of the true mouth plus a measurement error δ(t) (the pixels, the OpenCV contours,
+the frame times against the breaks), and the part of δ that lies along the Jacobian's columns is
+absorbed into the parameters, leaving no trace in the residuals. Measured on 20 synthetic clips
+through the whole render → OpenCV → fit chain (``benchmarks/coverage_study.py``), the fits came
+back 0.5 % off in median but with the Newey–West standard errors of 0.2–0.6 %: ±2 SE covered the
+truth in 85 % (glue strength) and 70 % (evaporation rate) of the clips, and the evaporation rate's
+errors were mostly positive, a bias the residuals cannot show.
+
+What this module adds is a parametric bootstrap of the measurement: render the *fitted* mouth,
+measure the render with the same analysis, and linearise where a refit of it would move,
+Δ = −J⁺ r*, with r* the residuals of the fitted parameters against that render's curves. A refit
+of our own render moves by the measurement's systematic error at these parameters, which is the
+error the fit of the video made, to first order, if the mouth is like the fitted one. One render
+samples one camera, and the frame times against the breaks are much of δ: so K renders are made at
+camera phases spread over a frame (:data:`PHASES`: the frames fall 0, 1/3 and 2/3 of a frame
+earlier on the clip's clock), and their mean ΔΔᵀ is the systematic covariance, added to the
+residuals' (:func:`fitting.covariance.standard_errors` with ``systematic=``).
+
+Measured on 40 synthetic clips (``benchmarks/coverage_study.py``: true glue strength 0.04–0.16 and
+evaporation rate 40–200 /s, fitted from 2× off, coarse mouth): ±2 SE covered the truth in 90 % of the
+clips for the glue strength and 85 % for the evaporation rate, against 75 % and 62 % with the
+Newey–West errors alone. The rule was set on the first 20 clips (one render at phase 0 gave 85 % and
+85 %, the three phases 95 % and 90 %); the other 20, fitted afterwards, gave 85 % and 80 %. Four of
+the 40 fits ended 7–28 % off in another basin of the loss (the start search and the three LM runs
+missed the truth's), which no error bar from the end point can see: they are most of what is left.
+
+Cost: K renders (a simulation, the hard rasteriser, the OpenCV extraction) and K Jacobians, once at
+the end of a fit: on the coarse mouth about as long as 3 LM steps.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxlips.lips.parameters import PARAMETER_INFO, base_name
+
+from .covariance import standard_errors
+from .jacobian import residuals_and_jacobian
+from .problem import FitProblem, make_problem, unknowns
+from .result import RENDER_SUFFIX, FitResult
+from .target import Target
+
+__all__ = ["PHASES", "systematic_shifts", "systematic_covariance", "with_systematic"]
+
+#: Camera phases (fractions of a frame) of the bootstrap renders: spread evenly over one frame.
+PHASES = (0.0, 1.0 / 3.0, 2.0 / 3.0)
+
+
+def systematic_shifts(problem: FitProblem, values: dict[str, float],
+                      measure: Callable[[dict[str, float], float], Target],
+                      phases: Sequence[float] = PHASES) -> np.ndarray:
+    """(K, P) shifts of the unknowns (log values for the positive parameters, in ``problem.names``
+    order) that a refit of our render of ``values`` would make, one per camera phase.
+
+    ``measure(values, phase)``: the target curves of the mouth simulated at ``values``, rendered by a
+    camera whose frames fall ``phase`` of a frame before the clip's frame grid, and measured as the
+    video was (:func:`fitting.synthetic.synthetic_video`). The problem of each render is ``problem``'s
+    (scene, fitted names, soft-metric and measurement settings) on that render's frames; only its data
+    rows enter (a fit with priors' rows is not supported here)."""
+    if problem.num_penalty_rows:
+        raise ValueError("systematic_shifts: a problem with prior rows (activation, glue profile) is not supported")
+    dtype = jnp.float64 if jax.config.jax_enable_x64 else None
+    shifts = []
+    for phase in phases:
+        target = measure(values, float(phase))
+        origin = min(float(problem.scene.time_origin), float(target.t[0]))
+        p = make_problem(problem.scene, target, problem.names, tau=problem.tau, visible_gap=problem.visible_gap,
+                         measurement=problem.work_width is not None, origin=origin,
+                         count_weight=problem.count_weight)
+        res, jac = residuals_and_jacobian(p, unknowns(p, values, dtype))
+        res, jac = np.asarray(res, np.float64), np.asarray(jac, np.float64)
+        shifts.append(-np.linalg.lstsq(jac, res, rcond=None)[0])
+    return np.stack(shifts)
+
+
+def systematic_covariance(shifts: np.ndarray) -> np.ndarray:
+    """(P, P) covariance of the measurement's systematic error: the mean ΔΔᵀ of the (K, P) shifts."""
+    shifts = np.atleast_2d(np.asarray(shifts, np.float64))
+    return shifts.T @ shifts / shifts.shape[0]
+
+
+def with_systematic(result: FitResult, problem: FitProblem, shifts: np.ndarray) -> FitResult:
+    """``result`` with standard errors and correlations that add the systematic covariance of the
+    (K, P) ``shifts`` (:func:`systematic_shifts`) to the residuals' (its ``stderr_method``, from the
+    result's own Jacobian and residuals). Its method is suffixed :data:`fitting.result.RENDER_SUFFIX`, and its ``extra``
+    holds the systematic part alone (``stderr_systematic``, natural units), the renders' count and
+    their shifts (``systematic_shifts``, K lists in ``names`` order)."""
+    shifts = np.atleast_2d(np.asarray(shifts, np.float64))
+    names = result.names
+    if shifts.shape[1] != len(names):
+        raise ValueError(f"{shifts.shape[1]} shifts per render for {len(names)} fitted values")
+    positive = lambda n: PARAMETER_INFO[base_name(n)].positive  # noqa: E731
+    sys_cov = systematic_covariance(shifts)
+    stderr, corr = standard_errors(result.jacobian, result.residuals, names, result.values, positive,
+                                   method=result.stderr_method, blocks=problem.num_blocks,
+                                   penalty_rows=problem.num_penalty_rows, systematic=sys_cov)
+    sys_se = np.sqrt(np.diag(sys_cov))
+    extra = dict(result.extra)
+    extra["stderr_systematic"] = {n: float(result.values[n] * sys_se[i] if positive(n) else sys_se[i])
+                                  for i, n in enumerate(names)}
+    extra["systematic_renders"] = int(shifts.shape[0])
+    extra["systematic_shifts"] = shifts.tolist()  # (K, P): log values for the positive parameters
+    return dataclasses.replace(result, stderr=stderr, correlation=corr,
+                               stderr_method=result.stderr_method + RENDER_SUFFIX, extra=extra)
