@@ -29,7 +29,9 @@ the 40 fits ended 7–28 % off in another basin of the loss (the start search an
 missed the truth's), which no error bar from the end point can see: they are most of what is left.
 
 Cost: K renders (a simulation, the hard rasteriser, the OpenCV extraction) and K Jacobians, once at
-the end of a fit: on the coarse mouth about as long as 3 LM steps.
+the end of a fit. Measured on the built-in demo (coarse mouth, 49 frames, the second of two runs of
+each, one after the other): ``jaxlips fit`` 37.8 s end to end with this term, 36.1 s with
+``--no-systematic``.
 """
 
 from __future__ import annotations
