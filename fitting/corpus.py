@@ -38,7 +38,8 @@ __all__ = ["fit_many", "fit_task", "clip_names", "read_clip_list", "population",
 #: Environment of each worker process: XLA, OpenMP and BLAS limited to one thread, so that one worker
 #: per core runs one fit per core (measured on this 2-core machine: see the closing note of the corpus issue).
 WORKER_ENV = {
-    "XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1",
+    # (only --flags: XLA stops reading XLA_FLAGS at a word that is not one, see jaxlips/__init__.py)
+    "XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false",
     "OMP_NUM_THREADS": "1",
     "OPENBLAS_NUM_THREADS": "1",
     "MKL_NUM_THREADS": "1",

@@ -474,6 +474,7 @@ def fit_clip(
                                  truth=values, phase=phase, fps=fps, mouth_px=mouth_px, duration=target.end + 1.0 / fps,
                                  **how)
             return sv.target.window(target.start - phase / fps, target.end - target.start)
+    if whole_clip:
         from .clip import fit_whole_clip
 
         tol = dict(tolerance=tolerance)

@@ -92,3 +92,31 @@ def test_float32_matches_float64_on_large_mesh(shared):
     f64 = np.asarray(internal_force(nifty.to_tled(dtype=np.float64), u))
     f32 = np.asarray(internal_force(nifty.to_tled(dtype=np.float32), u.astype(np.float32)))
     assert np.abs(f32 - f64).max() < 1e-4 * np.abs(f64).max()
+
+
+def test_the_fusion_workaround_holds_under_the_corpus_workers_flags(shared):
+    """Regression: with the corpus workers' XLA_FLAGS (and a word that is not a --flag in them, which
+    makes XLA ignore the rest), importing jaxlips must still turn the YNNPACK reduce fusion off:
+    float32 forces on the 25,600-element mesh match float64 in a fresh process. (The workers' flags
+    used to end in such a word, and the fusion's option, appended after it, was ignored.)"""
+    import os
+    import subprocess
+    import sys
+
+    from fitting.corpus import WORKER_ENV
+
+    model = shared("reference", "niftysim", "models", "timing_40x40x16.xml")
+    code = (
+        "import sys, numpy as np\n"
+        "from jaxlips import internal_force, read_niftysim\n"
+        "n = read_niftysim(sys.argv[1]); u = np.random.default_rng(0).normal(0.0, 2e-5, (len(n.nodes), 3))\n"
+        "f64 = np.asarray(internal_force(n.to_tled(dtype=np.float64), u))\n"
+        "f32 = np.asarray(internal_force(n.to_tled(dtype=np.float32), u.astype(np.float32)))\n"
+        "print(np.abs(f32 - f64).max() / np.abs(f64).max())\n"
+    )
+    for flags in (WORKER_ENV["XLA_FLAGS"], WORKER_ENV["XLA_FLAGS"] + " not_a_flag=1"):
+        env = {**os.environ, **WORKER_ENV, "XLA_FLAGS": flags, "JAX_ENABLE_X64": "1"}
+        out = subprocess.run([sys.executable, "-c", code, str(model)], env=env, capture_output=True, text=True,
+                             timeout=300)
+        assert out.returncode == 0, out.stderr[-2000:]
+        assert float(out.stdout.split()[-1]) < 1e-4, (flags, out.stdout)
