@@ -67,13 +67,13 @@ def timing(resolution: str, duration: float = 1.0) -> None:
     print(f"  -> reference / scaled = {walls['reference'] / walls['scaled']:.1f}x", flush=True)
 
 
-def agreement(resolution: str, duration: float, variants, filter_time) -> None:
+def agreement(resolution: str, duration: float, variants, filter_time, presets=("nonsticky", "single", "double")) -> None:
     """Each preset, hard switch and smooth damage, the reference against each variant
     ((label, formulation, dt_max) rows: the scaled formulation at its default step, and optionally the
     reference at another step, its own convergence)."""
     mesh = mouth_mesh(resolution)
     kw = {} if filter_time is None else {"break_filter_time": filter_time}
-    for name in ("nonsticky", "single", "double"):
+    for name in presets:
         runs = {}
         for label, form, dt_max in [("reference", "reference", None), *variants]:
             extra = dict(kw, **({} if dt_max is None else {"dt_max": dt_max}))
@@ -104,6 +104,7 @@ def main() -> None:
                     help="also compare the reference with itself at this step (s), e.g. 2e-5: its own convergence")
     ap.add_argument("--break-filter-time", type=float, default=None,
                     help="the stretch filter T_f (s) of both formulations (default: the model's; 0 = raw)")
+    ap.add_argument("--presets", default="nonsticky,single,double", help="the agreement runs' presets")
     ap.add_argument("--timing-only", action="store_true")
     ap.add_argument("--timing-resolution", default="paper")
     ap.add_argument("--timing-duration", type=float, default=1.0)
@@ -122,7 +123,7 @@ def main() -> None:
     if args.reference_at:
         variants.append((f"reference@{args.reference_at:g}", "reference", args.reference_at))
     for res in args.resolutions.split(","):
-        agreement(res, args.duration, variants, args.break_filter_time)
+        agreement(res, args.duration, variants, args.break_filter_time, tuple(args.presets.split(",")))
 
 
 if __name__ == "__main__":

@@ -166,7 +166,7 @@ trajectory and summary:
 
   nonsticky  no glue: the lips part along the whole width at once
   single     uniform glue 0.08: one opening zippering from the centre to the corners
-  double     glue 0.08 with 0.24 on a 4 mm central patch, a two-stage pull: two openings, the bridge
+  double     glue 0.08 with 0.3 on a 4 mm central patch, a two-stage pull: two openings, the bridge
              holding until the pull rises again at 0.7 s, then one (merge at frame ~45)
   speech     uniform glue 0.08, evaporation 20 /s, three syllables over 3 s: the lips open, close,
              stick again and re-open (--activation act.csv: your own a(t))

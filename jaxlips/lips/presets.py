@@ -4,11 +4,11 @@ Presets (:data:`SCENARIOS`):
 
 * ``nonsticky`` — no glue: the saliva layer starts broken, the lips part along the whole width at once;
 * ``single`` — uniform glue g = 0.08: the opening starts at the centre and zippers to the corners;
-* ``double`` — glue 0.08 with 0.24 on the central elements (a 4 mm patch) and a two-stage muscle
+* ``double`` — glue 0.08 with 0.3 on the central elements (a 4 mm patch) and a two-stage muscle
   activation (:data:`DOUBLE_ACTIVATION`): two openings either side of a stuck central bridge, which
   holds until the muscles pull harder and then breaks, and they merge (the paper: about frame 45 at
-  60 fps; ours one opening from frame 45 on the coarse mesh and 43 on the paper mesh, frame 1 at
-  1/60 s; the medium mesh's corners open apart from frame 45);
+  60 fps; ours one opening from frame 46 on the coarse mesh, 44 on the medium and 43 on the paper
+  mesh, frame 1 at 1/60 s);
 * ``speech`` — uniform glue 0.08, evaporation 20 /s, and a muscle activation over 3 s with three
   syllables (:data:`SPEECH_ACTIVATION`): the mouth opens, closes, the saliva re-forms
   (:mod:`jaxlips.lips.contact`) and the next opening zips from the centre again, drier each time.
@@ -44,23 +44,26 @@ SPEECH_ACTIVATION = (
 
 
 #: The ``double`` preset's a(t) rows (s, activation): a rise to 0.7 in 0.25 s, which parts the uniform
-#: glue (0.08) at both sides of the central patch but not the patch, held to 0.7 s, then a rise to 1.2
-#: by 0.75 s, which breaks the central bridge: two openings from frame 15 (coarse) / 10 (paper mesh),
-#: one from frame 45 (coarse) and 43 (paper mesh) at 60 fps (frame 1 at 1/60 s), the paper's "about
-#: frame 45". Why a time course: with the paper's one ramp (complete at 0.25 s) the bridge broke at
-#: frames 11–12 whatever the central glue (the pull only grows), so its timing would be set by the glue
-#: and the mesh; here it is set by the second rise. Chosen on a grid (hard switch, 60 frames, the
-#: stretch filter of :mod:`jaxlips.lips.saliva`; hold h, second level L, patch p): the coarse bridge
-#: breaks at the second rise only for L/p ≳ 4.6 (1.2/0.27 and 1.2/0.3 never break it), the paper
-#: mesh's breaks during the hold for h/p ≳ 3.0 (0.75/0.24, 0.8/0.26, 0.7/0.22 merge at frame 15–16),
-#: and a hold below 0.65 does not part the coarse mouth's sides until the second rise. On the paper
-#: mesh a level L ≥ 1.25 opens the corners beyond the last glued columns, which hold (three openings
-#: from frame 46); the medium mesh does so even at 1.15–1.2 (two openings from frame 12, three from 45),
-#: left as it is.
-DOUBLE_ACTIVATION = ((0.0, 0.25, 0.7, 0.75), (0.0, 0.7, 0.7, 1.2))
+#: glue (0.08) at both sides of the central patch but not the patch, held to 0.7 s, then a rise to 1.4
+#: by 0.75 s, which breaks the central bridge. Measured (hard switch, float32, 60 fps, frame 1 at
+#: 1/60 s), two openings then one, as a camera sees them (the front-most strand, the soft metrics'
+#: count) and in the state (:func:`~jaxlips.lips.openings.open_segments`): coarse mesh frames 15–45,
+#: one from 46 (the rendered video measured by both analysis methods the same); medium 12–43, one
+#: from 44; paper mesh 10–42, one from 43 (the state's rear strands 10–43): the paper's "about frame
+#: 45". Why a time course: with the paper's one ramp (complete at 0.25 s) the bridge broke at frames
+#: 11–12 whatever the central glue (the pull only grows), so its timing would be set by the glue and
+#: the mesh; here it is set by the second rise. Why these values (grids of hold h, second level L and
+#: patch p, 56 frames): on the paper mesh the front strand of the bridge (what a camera sees; the
+#: lips roll outward, so the front breaks before the strands behind it) broke during the hold for
+#: p = 0.24 (frame 14, while the rear strands held to 41: one visible opening from frame 15), held
+#: for p ≥ 0.3 (0.3, 0.36, 0.45: merges at 42–44); the coarse bridge broke at the second rise only for
+#: L/p ≳ 4.6 (p = 0.3: L = 1.2 never broke it within 56 frames, L = 1.4, 1.5, 1.6 merged at 45, 44,
+#: 44). So p = 0.3 and L = 1.4, the smallest pair that does both.
+DOUBLE_ACTIVATION = ((0.0, 0.25, 0.7, 0.75), (0.0, 0.7, 0.7, 1.4))
 #: The ``double`` preset's glue on its central patch (the paper's one stronger element had 0.18: with
-#: it the bridge broke during the hold on every mesh, see :data:`DOUBLE_ACTIVATION`).
-DOUBLE_PATCH_STRENGTH = 0.24
+#: it the bridge broke during the hold on every mesh; 0.24 held the paper mesh's rear strands but not
+#: the front one, see :data:`DOUBLE_ACTIVATION`).
+DOUBLE_PATCH_STRENGTH = 0.3
 @dataclass(frozen=True)
 class Scenario:
     """A preset. ``glue``: "none", "uniform" or "central"; ``glue_strength`` the uniform/base value,
@@ -84,7 +87,7 @@ SCENARIOS: dict[str, Scenario] = {
     "nonsticky": Scenario("nonsticky", "no glue: the lips part along the whole width at once", "none", 0.0),
     "single": Scenario("single", "uniform glue 0.08: one opening zippering from the centre to the corners", "uniform"),
     "double": Scenario(
-        "double", "glue 0.08 with 0.24 on the central elements, a two-stage pull: two openings, then the bridge breaks",
+        "double", "glue 0.08 with 0.3 on the central elements, a two-stage pull: two openings, then the bridge breaks",
         "central", patch_strength=DOUBLE_PATCH_STRENGTH, activation=DOUBLE_ACTIVATION,
     ),
     "speech": Scenario(

@@ -45,7 +45,7 @@ softening the layer well before λ_c, which blurs the double-opening behaviour, 
 (:mod:`jaxlips.lips.presets`) use the hard switch for forward animations. Hard switch, coarse mesh:
 ``single`` opens at the centre at frame 8 and zips out to the last glued columns by frame 11;
 ``double`` (its two-stage activation, :data:`jaxlips.lips.presets.DOUBLE_ACTIVATION`) shows two
-openings from frame 15 and one from frame 45 (frame 1 at 1/60 s; the paper: ~45).
+openings from frame 15 and one from frame 46 (frame 1 at 1/60 s; the paper: ~45).
 
 The simulation itself: :mod:`jaxlips.lips.simulate`; its time step: :mod:`jaxlips.lips.timestep`.
 """

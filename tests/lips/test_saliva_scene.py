@@ -278,30 +278,39 @@ def test_simulate_command_writes_npz_and_summary(coarse, tmp_path):
 def test_the_double_preset_holds_its_bridge_to_frames_40_to_50(resolution):
     """The paper's double opening at its time (issue #16): two openings either side of the central
     bridge from early on, the bridge holding until frames 40–50 at 60 fps, then one opening, on the
-    coarse and the paper mesh (the preset as it is: hard switch, float32, its two-stage activation).
-    On the coarse mesh the soft metrics' width and area jump at the merge (the paper's figures). On the
-    paper mesh they do not: the soft metrics see one opening from frame ~20 on (soft count 1, width
-    0.835 W) while the bridge's two columns still hold (a strand across a visible gap); left open."""
+    coarse and the paper mesh (the preset as it is: hard switch, float32, its two-stage activation),
+    in the state and as a camera sees it (the soft metrics' count: the front-most strand; with the
+    central glue 0.24 the paper mesh's front strand broke at frame 14 while the strands behind it held
+    to 41, so the camera saw one opening from frame 15). The soft metrics' width and area jump at the
+    merge (the paper's figures)."""
     from jaxlips import MouthOutline, profile_metrics
 
     mesh = mouth_mesh(resolution)
     scene, _ = scenario_scene("double", mesh)
     tr = simulate(scene, n_frames=52)
     n = count_openings(open_segments(scene, tr.gap, tr.damage))  # n[i]: frame i + 1
-    two = np.flatnonzero(n == 2)
-    assert len(two) >= 20 and two.min() <= 15, n  # two openings well before the merge
-    merge = int(two.max()) + 1
-    assert 40 <= merge + 1 <= 50 and np.all(n[merge:] == 1) and np.all(n[: two.min()] == 0), n
-    assert np.all(n[two.min():merge] == 2), n  # the bridge holds throughout
-    if resolution != "coarse":
-        return
     outline = MouthOutline.of(mesh)
     pos, dam, _ = tr.with_rest()
     m = jax.vmap(lambda x, d: profile_metrics(outline, x, d))(jnp.asarray(pos), jnp.asarray(dam))
+    seen = np.rint(np.asarray(m["count"])[1:]).astype(int)  # as n
+    two = np.flatnonzero(seen == 2)
+    assert len(two) >= 20 and two.min() <= 15, seen  # two openings well before the merge
+    merge = int(two.max()) + 1
+    assert 40 <= merge + 1 <= 50 and np.all(seen[merge:] == 1) and np.all(seen[: two.min()] == 0), seen
+    assert np.all(seen[two.min():merge] == 2), seen  # the bridge holds throughout
+    # the state's strands (mean over the layer's depth) tie the same two openings within a frame; on the
+    # paper mesh strands behind the front still tie the corners after the merge (3 from frame 46),
+    # where the camera sees one opening from corner to corner
+    two_state = np.flatnonzero(n == 2)
+    assert abs(two_state.min() - two.min()) <= 1 and abs(two_state.max() - two.max()) <= 1, n
+    assert np.all(n[two.min() + 1:merge - 1] == 2) and np.all(n[merge + 1:] != 2), n
     w, a = np.asarray(m["width"])[1:], np.asarray(m["area"])[1:]  # as n
     dw, da = np.diff(w), np.diff(a)
     rest = lambda d, k=(merge - 1,): np.delete(np.abs(d[two.min():]), [i - two.min() for i in k]).max()  # noqa: E731
-    assert dw[merge - 1] > 0.2 and dw[merge - 1] > 3 * rest(dw), w
+    # the width's jump at the merge is the largest change (measured: coarse 0.554 W against 0.212 the
+    # frame before, as the two openings widen under the second rise; paper 0.447 against 0.148 when the
+    # corners join)
+    assert dw[merge - 1] > 0.2 and dw[merge - 1] > 2 * rest(dw), w
     # the area over the merge frame and the next, as the freed lips spring apart (measured on the
-    # coarse mesh: 0.020 → 0.074 → 0.161 W², then ringing by ±0.05)
+    # coarse mesh: 0.039 → 0.138 → 0.170 W², paper 0.022 → 0.080 → 0.147)
     assert a[merge + 1] - a[merge - 1] > 2 * rest(da, (merge - 1, merge)), a
