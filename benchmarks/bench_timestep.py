@@ -23,7 +23,15 @@ coarse single 0.0008 0.0027 0.0013 (0.0001 0.0003 0.0001), double 0.249 0.017 0.
 (0.0034 0.0004 0.0003), double 0.027 0.0058 0.0067 (0.0050 0.0010 0.0015); paper single 0.0063
 0.0039 0.0054 (0.0061 0.0029 0.0027), double 0.0051 0.0013 0.0010 (0.0049 0.0007 0.0004); nonsticky
 0 everywhere. With ``--break-filter-time 0`` (paper): single 20 inversions, break frames up to 14
-apart, 0.150 0.011 0.013; double 0.024 0.0096 0.0063.
+apart, 0.150 0.011 0.013; double 0.024 0.0096 0.0063. (The ``double`` figures above are of its
+earlier values, central glue 0.24 and a second rise to 1.2.)
+
+Session 12, the ``double`` preset as it is now (central glue 0.3, second rise to 1.4;
+``--resolutions coarse,paper --presets double``): hard switch, no inversions, break frames within 0
+(coarse) and 1 (paper) frame, two openings coarse frames 14–44 and paper 9–42 in both formulations;
+smooth soft curves coarse 0.110 0.012 0.0116, paper 0.0236 0.0046 0.0039 — above the issue's 0.01 /
+0.002 at the merge, where the width jumps by ~0.5 W within a frame and a merge a fraction of a frame
+apart changes that frame's width by a large part of the jump.
 
 ``--timing-resolution``/``--timing-duration`` (default paper, 1 s) size the speed run (a quick check:
 ``--timing-resolution coarse --timing-duration 0.05 --resolutions coarse --duration 0.05``).
