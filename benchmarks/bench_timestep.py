@@ -30,8 +30,8 @@ Session 12, the ``double`` preset as it is now (central glue 0.3, second rise to
 ``--resolutions coarse,paper --presets double``): hard switch, no inversions, break frames within 0
 (coarse) and 1 (paper) frame, two openings coarse frames 14–44 and paper 9–42 in both formulations;
 smooth soft curves coarse 0.110 0.012 0.0116, paper 0.0236 0.0046 0.0039 — above the issue's 0.01 /
-0.002 at the merge, where the width jumps by ~0.5 W within a frame and a merge a fraction of a frame
-apart changes that frame's width by a large part of the jump.
+0.002 (the frame of the largest difference was not recorded; the width jumps by ~0.5 W at the merge,
+so a merge a fraction of a frame apart would give differences of this size).
 
 ``--timing-resolution``/``--timing-duration`` (default paper, 1 s) size the speed run (a quick check:
 ``--timing-resolution coarse --timing-duration 0.05 --resolutions coarse --duration 0.05``).
