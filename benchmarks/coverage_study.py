@@ -100,9 +100,9 @@ def add_shifts(out: Path, resolution: str, part: tuple[int, int] = (0, 1)) -> No
             continue
         renders = {}
 
-        def measure(values, phase):
+        def measure(values, phase, origin=0.0):
             if phase not in renders:
-                renders[phase] = synthetic_video(resolution=mesh, truth=values, phase=phase).target
+                renders[phase] = synthetic_video(resolution=mesh, truth=values, phase=phase, start=origin).target
             return renders[phase]
 
         problem = make_problem(fit_scene("single", mesh, fps=60.0), measure(row["values"], 0.0), row["names"])

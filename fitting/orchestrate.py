@@ -438,9 +438,9 @@ def fit_clip(
         sv = synthetic_video(**demo, resolution=mesh, dtype=jdtype, dt_max=dt_max, rise=rise, truth=given_truth)
         target, fps, truth = sv.target, sv.fps, sv.truth
 
-        def measure(values, phase):  # the demo's render of other values, by a camera at another phase
+        def measure(values, phase, origin):  # the demo's render of other values, by a camera at another phase
             return synthetic_video(**demo, resolution=mesh, dtype=jdtype, dt_max=dt_max, rise=rise, truth=values,
-                                   phase=phase).target
+                                   phase=phase, start=origin).target
         names = names or ("glue_strength", "evaporation_rate", "muscle_gain")
         for n, v in truth.items():
             start.setdefault(n, 2.0 * v)
@@ -469,10 +469,10 @@ def fit_clip(
     if window is not None:
         target = target.window(*window)
     if source is not None and measure is None and path.suffix.lower() != ".csv":
-        def measure(values, phase):  # our render of ``values`` at the video's mouth size, frame rate and window
+        def measure(values, phase, origin):  # our render of ``values`` at the video's mouth size, rate and window
             sv = synthetic_video(scenario=scenario, resolution=mesh, dtype=jdtype, dt_max=dt_max, rise=rise,
-                                 truth=values, phase=phase, fps=fps, mouth_px=mouth_px, duration=target.end + 1.0 / fps,
-                                 **how)
+                                 truth=values, phase=phase, start=origin, fps=fps, mouth_px=mouth_px,
+                                 duration=target.end - origin + 1.0 / fps, **how)
             return sv.target.window(target.start - phase / fps, target.end - target.start)
     if whole_clip:
         from .clip import fit_whole_clip

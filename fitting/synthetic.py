@@ -63,6 +63,7 @@ def synthetic_video(
     activation=None,
     glue_profile=None,
     phase: float = 0.0,
+    start: float = 0.0,
 ) -> SyntheticVideo:
     """Simulate ``scenario`` with ``truth`` (glue_strength, evaporation_rate, optionally onset and
     muscle_gain; ``activation``: (times, values) rows of a(t) instead of the preset's;
@@ -73,7 +74,9 @@ def synthetic_video(
     ``phase`` (in [0, 1), frames): the camera's frames fall that fraction of a frame before the frame
     grid of the clip's clock — the simulation starts at rest at −phase/fps, the muscles still start at
     their onset — and the target keeps those times (its first frame at −phase/fps): the same mouth
-    filmed by a camera started at another instant (:mod:`fitting.systematic`)."""
+    filmed by a camera started at another instant (:mod:`fitting.systematic`). ``start`` (s, clip
+    time): the simulation starts at rest there (less the phase), with the moisture of that time, and
+    ``duration`` counts from there: a fit's simulation origin (:func:`fitting.make_problem`)."""
     from analysis import extract
 
     truth = dict(TRUE_PARAMETERS if truth is None else truth)
@@ -88,8 +91,8 @@ def synthetic_video(
         raise ValueError(f"phase must be in [0, 1) frames, got {phase}")
     scene = fit_scene(scenario, mesh, fps=fps, dtype=dtype, dt_max=dt_max, rise=rise, activation=activation,
                       glue_profile=glue_profile, **overrides, **extra)
-    origin = -phase / fps
-    if phase:
+    origin = float(start) - phase / fps
+    if origin:
         scene = scene.starting_at(origin)
     # the first video frame is the mouth at rest (t = 0), then one frame per simulated frame
     positions, damage, _ = simulate(scene, duration).with_rest()
@@ -108,7 +111,7 @@ def synthetic_video(
     curves = extract(list(zip(times, frames)), box=box, fps=fps, check_mouth=False, method=method, threshold=threshold,
                      teeth=teeth, hull=hull)
     target = Target.from_curves(curves, source=f"synthetic {scenario} mouth")
-    if phase:  # from_curves starts the clock at the first frame: keep the camera's times instead
+    if origin:  # from_curves starts the clock at the first frame: keep the camera's times instead
         target = dataclasses.replace(target, t=target.t + times[0])
     return SyntheticVideo(
         target=target,

@@ -58,23 +58,25 @@ PHASES = (0.0, 1.0 / 3.0, 2.0 / 3.0)
 
 
 def systematic_shifts(problem: FitProblem, values: dict[str, float],
-                      measure: Callable[[dict[str, float], float], Target],
+                      measure: Callable[[dict[str, float], float, float], Target],
                       phases: Sequence[float] = PHASES) -> np.ndarray:
     """(K, P) shifts of the unknowns (log values for the positive parameters, in ``problem.names``
     order) that a refit of our render of ``values`` would make, one per camera phase.
 
-    ``measure(values, phase)``: the target curves of the mouth simulated at ``values``, rendered by a
+    ``measure(values, phase, origin)``: the target curves of the mouth simulated at ``values`` from
+    rest at the clip time ``origin`` (the problem's, ``problem.scene.time_origin``), rendered by a
     camera whose frames fall ``phase`` of a frame before the clip's frame grid, and measured as the
-    video was (:func:`fitting.synthetic.synthetic_video`). The problem of each render is ``problem``'s
+    video was (:func:`fitting.synthetic.synthetic_video` with ``start=origin``). The problem of each render is ``problem``'s
     (scene, fitted names, soft-metric and measurement settings) on that render's frames; only its data
     rows enter (a fit with priors' rows is not supported here)."""
     if problem.num_penalty_rows:
         raise ValueError("systematic_shifts: a problem with prior rows (activation, glue profile) is not supported")
     dtype = jnp.float64 if jax.config.jax_enable_x64 else None
     shifts = []
+    start = float(problem.scene.time_origin)
     for phase in phases:
-        target = measure(values, float(phase))
-        origin = min(float(problem.scene.time_origin), float(target.t[0]))
+        target = measure(values, float(phase), start)
+        origin = min(start, float(target.t[0]))
         p = make_problem(problem.scene, target, problem.names, tau=problem.tau, visible_gap=problem.visible_gap,
                          measurement=problem.work_width is not None, origin=origin,
                          count_weight=problem.count_weight)

@@ -40,8 +40,8 @@ def _recover(glue: float, evaporation: float) -> None:
         rel = result.values[name] / truth[name] - 1
         assert abs(rel) <= 0.05, (name, rel, result.summary())
         assert np.isfinite(result.stderr[name]) and result.stderr[name] > 0
-    def measure(values, phase):  # our render of the fitted mouth, measured the same way
-        return synthetic_video(fps=FPS, dtype=jnp.float32, truth=values, phase=phase).target
+    def measure(values, phase, origin):  # our render of the fitted mouth, measured the same way
+        return synthetic_video(fps=FPS, dtype=jnp.float32, truth=values, phase=phase, start=origin).target
 
     reported = with_systematic(result, problem, systematic_shifts(problem, result.values, measure))
     for name in ("glue_strength", "evaporation_rate"):

@@ -142,12 +142,13 @@ def test_a_measurement_biased_like_a_parameter_gives_that_parameter_s_shift(prob
     measured = np.stack([np.interp(t, np.asarray(times), np.asarray(c)) for c in curves])
     calls = []
 
-    def measure(v, phase):
-        calls.append((dict(v), phase))
+    def measure(v, phase, origin):
+        calls.append((dict(v), phase, origin))
         return Target(t=t, values=measured, count=np.r_[0, np.ones(len(t) - 1)])
 
     shifts = systematic_shifts(problem, values, measure, phases=(0.0, 0.5))
     assert [c[1] for c in calls] == [0.0, 0.5] and calls[0][0] == values  # the fitted values, each phase
+    assert all(c[2] == float(problem.scene.time_origin) for c in calls)  # from the problem's origin
     assert shifts.shape == (2, 2) and np.all(shifts[0] == shifts[1])
     assert shifts[0, 0] == pytest.approx(np.log(1.002), rel=0.05) and abs(shifts[0, 1]) < 0.05 * np.log(1.002)
 
