@@ -25,7 +25,7 @@ evaporation rate 40–200 /s, fitted from 2× off, coarse mouth): ±2 SE covered
 clips for the glue strength and 85 % for the evaporation rate, against 75 % and 62 % with the
 Newey–West errors alone. The rule was set on the first 20 clips (one render at phase 0 gave 85 % and
 85 %, the three phases 95 % and 90 %); the other 20, fitted afterwards, gave 85 % and 80 %. Four of
-the 40 fits ended 7–28 % off in another basin of the loss (the start search and the three LM runs
+the 40 fits ended 11–28 % off in another basin of the loss (the start search and the three LM runs
 missed the truth's), which no error bar from the end point can see: they are most of what is left.
 
 Cost: K renders (a simulation, the hard rasteriser, the OpenCV extraction) and K Jacobians, once at
@@ -104,8 +104,9 @@ def with_systematic(result: FitResult, problem: FitProblem, shifts: np.ndarray) 
         raise ValueError(f"{shifts.shape[1]} shifts per render for {len(names)} fitted values")
     positive = lambda n: PARAMETER_INFO[base_name(n)].positive  # noqa: E731
     sys_cov = systematic_covariance(shifts)
+    method = result.stderr_method.removesuffix(RENDER_SUFFIX)  # the residuals' part (once, if called again)
     stderr, corr = standard_errors(result.jacobian, result.residuals, names, result.values, positive,
-                                   method=result.stderr_method, blocks=problem.num_blocks,
+                                   method=method, blocks=problem.num_blocks,
                                    penalty_rows=problem.num_penalty_rows, systematic=sys_cov)
     sys_se = np.sqrt(np.diag(sys_cov))
     extra = dict(result.extra)
@@ -114,4 +115,4 @@ def with_systematic(result: FitResult, problem: FitProblem, shifts: np.ndarray) 
     extra["systematic_renders"] = int(shifts.shape[0])
     extra["systematic_shifts"] = shifts.tolist()  # (K, P): log values for the positive parameters
     return dataclasses.replace(result, stderr=stderr, correlation=corr,
-                               stderr_method=result.stderr_method + RENDER_SUFFIX, extra=extra)
+                               stderr_method=method + RENDER_SUFFIX, extra=extra)
