@@ -524,11 +524,13 @@ def fit_clip(
     result = fit(problem, start, max_steps=max_steps, search=search, progress=progress,
                  covariance_method=stderr_method, starts=starts, **tol)
     if systematic and measure is not None and not glue_profile:
-        from .systematic import PHASES, systematic_shifts, with_systematic
+        from .systematic import PHASES, add_systematic
 
         _say(progress, f"error bars: the measurement's systematic error, from {len(PHASES)} renders of the fitted mouth "
              "measured as the video was (fitting.systematic)")
-        result = with_systematic(result, problem, systematic_shifts(problem, result.values, measure))
+        result, why = add_systematic(result, problem, measure)
+        if why:
+            _say(progress, f"  {why}")
     if progress:
         print(result.summary())
     info: dict = {"window": list(window) if window is not None else None, "simulation_start": origin}

@@ -46,12 +46,13 @@ import numpy as np
 from jaxlips.lips.parameters import PARAMETER_INFO, base_name
 
 from .covariance import standard_errors
+from .errors import FitError
 from .jacobian import residuals_and_jacobian
 from .problem import FitProblem, make_problem, unknowns
 from .result import RENDER_SUFFIX, FitResult
 from .target import Target
 
-__all__ = ["PHASES", "systematic_shifts", "systematic_covariance", "with_systematic"]
+__all__ = ["PHASES", "systematic_shifts", "systematic_covariance", "with_systematic", "add_systematic"]
 
 #: Camera phases (fractions of a frame) of the bootstrap renders: spread evenly over one frame.
 PHASES = (0.0, 1.0 / 3.0, 2.0 / 3.0)
@@ -116,3 +117,17 @@ def with_systematic(result: FitResult, problem: FitProblem, shifts: np.ndarray) 
     extra["systematic_shifts"] = shifts.tolist()  # (K, P): log values for the positive parameters
     return dataclasses.replace(result, stderr=stderr, correlation=corr,
                                stderr_method=method + RENDER_SUFFIX, extra=extra)
+
+
+def add_systematic(result: FitResult, problem: FitProblem,
+                   measure: Callable[[dict[str, float], float, float], Target]) -> tuple[FitResult, str | None]:
+    """:func:`with_systematic` of the shifts of :func:`systematic_shifts`, or ``result`` as it is
+    when a render of the fitted mouth cannot be measured (the analysis finds no opening in it: a
+    :class:`~fitting.errors.FitError`), with ``extra["systematic_error"]`` saying why; the fit is not
+    lost for it. Returns (result, that message or None)."""
+    try:
+        shifts = systematic_shifts(problem, result.values, measure)
+    except FitError as exc:
+        msg = f"not added: a render of the fitted mouth could not be measured ({exc})"
+        return dataclasses.replace(result, extra={**result.extra, "systematic_error": msg}), msg
+    return with_systematic(result, problem, shifts), None

@@ -159,6 +159,19 @@ def test_a_measurement_biased_like_a_parameter_gives_that_parameter_s_shift(prob
         expected = np.hypot(r.stderr[n] / r.values[n], np.sqrt(np.mean(shifts[:, i] ** 2)))
         assert rs.stderr[n] / rs.values[n] == pytest.approx(expected, rel=1e-9)
     assert "renders of the fitted mouth" in rs.to_dict()["stderr_method"]
+    # a render the analysis finds no opening in (the lips method found none in the paper-mesh double's
+    # renders at 480 px): the fit is kept,
+    # its error bars without the term, and params.json says why
+    from fitting.systematic import add_systematic
+
+    def unmeasurable(v, phase, origin):
+        return Target.from_curves(type("C", (), {"t": t, "area": 0 * t, "width": 0 * t, "height": 0 * t,
+                                                 "count": np.zeros(len(t), int), "info": {}})())
+
+    kept, why = add_systematic(r, problem, unmeasurable)
+    assert kept.stderr == r.stderr and kept.stderr_method == r.stderr_method
+    assert "could not be measured" in why and kept.extra["systematic_error"] == why
+    assert add_systematic(r, problem, measure)[0].stderr == rs.stderr
 
 
 def test_covariance_of_a_linear_model_is_the_textbook_one():
