@@ -358,6 +358,7 @@ def fit_clip(
     whole_clip: bool = False,
     glue_profile: int = 0,
     symmetric: bool = False,
+    event: bool | None = None,
 ):
     """Fit one clip; returns the :class:`~fitting.result.FitResult` (its ``extra`` holds the window,
     the non-sticky comparison, the truth of the demo and the wall time).
@@ -373,7 +374,9 @@ def fit_clip(
             (``method`` None: ``lips``, or ``threshold`` when a number is given as ``threshold``).
         window: (start, duration) in s of the fitted part (duration None: to the end); default the
             first opening of a video, the whole synthetic clip.
-        rise: the muscles' activation ramp (s, default :data:`~fitting.problem.OPENING_RISE`).
+        rise: the muscles' activation ramp (s; default :data:`~fitting.problem.OPENING_RISE` for the demo,
+            for a video the presets' :data:`~jaxlips.lips.muscles.DEFAULT_RISE`, also the start of the
+            fitted ``rise`` nuisance).
         dt_max: the largest time step (s, default the mesh's). max_steps, tolerance, search: the solver.
         nonsticky: also fit the non-sticky model with the same nuisances and report the L2 ratio.
         dtype: "float32" or "float64" (needs JAX's 64-bit mode). video: also write ``fitted.mp4``.
@@ -390,6 +393,10 @@ def fit_clip(
         glue_profile: fit a glue profile along the mouth line with this many coefficients (0: none;
             :mod:`fitting.profile`), the count of openings in the residual; ``symmetric``: left and
             right tied. Reported as ``"glue_profile"`` in ``params.json``.
+        event: the saliva's breaking law (:func:`~fitting.problem.fit_scene`): the hard switch with its
+            break instants' derivatives (default for a video or a curves CSV: the law of the presets
+            ``jaxlips simulate`` renders and the sharp breaks of real lips), or the smooth damage (default
+            for the demo, rendered with it).
 
     Raises:
         FitError: bad input or a failed fit (one-line message). OutputError: ``out`` is not writable.
@@ -400,7 +407,7 @@ def fit_clip(
     from jaxlips.io.atomic import check_writable
     from jaxlips.lips.mesh import mouth_mesh
 
-    from .problem import DEFAULT_NAMES, OPENING_RISE, fit_scene, make_problem
+    from .problem import OPENING_RISE, VIDEO_NAMES, fit_scene, make_problem
     from .synthetic import synthetic_video
     from .target import Target
     from .window import ORIGIN_MARGIN, aligned_onset, opening_window, simulation_origin
@@ -410,7 +417,10 @@ def fit_clip(
         if out.exists() and not out.is_dir():
             raise FitError(f"--out {out} exists and is not a folder")
         check_writable(out, folder=True)  # before the fit, not after
-    rise = OPENING_RISE if rise is None else float(rise)
+    from jaxlips.lips.muscles import DEFAULT_RISE
+
+    rise = (OPENING_RISE if source is None else DEFAULT_RISE) if rise is None else float(rise)
+    event = source is not None if event is None else bool(event)
     if dt_max is not None and not 0 < dt_max <= 5e-4:
         raise FitError(f"--dt-max must be in (0, 5e-4] s, got {dt_max}")
     if not (math.isfinite(tolerance) and tolerance > 0):
@@ -435,11 +445,13 @@ def fit_clip(
     if source is None:
         _say(progress, "no input: the built-in demo (a synthetic mouth with known parameters)")
         demo = dict(scenario="speech", duration=3.0) if whole_clip else dict(scenario=scenario)
-        sv = synthetic_video(**demo, resolution=mesh, dtype=jdtype, dt_max=dt_max, rise=rise, truth=given_truth)
+        sv = synthetic_video(**demo, resolution=mesh, dtype=jdtype, dt_max=dt_max, rise=rise, truth=given_truth,
+                             event=event)
         target, fps, truth = sv.target, sv.fps, sv.truth
 
         def measure(values, phase, origin):  # the demo's render of other values, by a camera at another phase
-            return synthetic_video(**demo, resolution=mesh, dtype=jdtype, dt_max=dt_max, rise=rise, truth=values,
+            return synthetic_video(**demo, resolution=mesh, dtype=jdtype, dt_max=dt_max, rise=rise, event=event,
+                                   truth=values,
                                    phase=phase, start=origin).target
         names = names or ("glue_strength", "evaporation_rate", "muscle_gain")
         for n, v in truth.items():
@@ -461,7 +473,7 @@ def fit_clip(
             mouth_px, how = int(curves.info["box"][2]), dict(method=method, threshold=thr, teeth=teeth, hull=hull)
         target = Target.from_curves(curves, source=str(path))
         fps = float(np.clip(round(1.0 / np.median(np.diff(target.t))), 10, 120))
-        names = names or DEFAULT_NAMES
+        names = names or VIDEO_NAMES
         if window is None and not whole_clip:
             window = opening_window(target)
             _say(progress, f"window: the first opening, {window[0]:g} s for {window[1]:g} s "
@@ -471,7 +483,7 @@ def fit_clip(
     if source is not None and measure is None and path.suffix.lower() != ".csv":
         def measure(values, phase, origin):  # our render of ``values`` at the video's mouth size, rate and window
             sv = synthetic_video(scenario=scenario, resolution=mesh, dtype=jdtype, dt_max=dt_max, rise=rise,
-                                 truth=values, phase=phase, start=origin, fps=fps, mouth_px=mouth_px,
+                                 event=event, truth=values, phase=phase, start=origin, fps=fps, mouth_px=mouth_px,
                                  duration=target.end - origin + 1.0 / fps, **how)
             return sv.target.window(target.start - phase / fps, target.end - target.start)
     if whole_clip:
@@ -497,7 +509,7 @@ def fit_clip(
                  + (f"; moisture {o['moisture_at_start']:.1f}" if o["moisture_at_start"] is not None else ""))
         return _finish(result, problem, mesh, fps, nonsticky_curves, info, truth, scenario, resolution, target,
                        extra, t0, out, video, progress)
-    scene = fit_scene(scenario, mesh, fps=fps, dtype=jdtype, rise=rise, dt_max=dt_max)
+    scene = fit_scene(scenario, mesh, fps=fps, dtype=jdtype, rise=rise, dt_max=dt_max, event=event)
     shape = {}
     if glue_profile:
         from .problem import COUNT_WEIGHT
@@ -543,8 +555,8 @@ def fit_clip(
             f"{x:+.1f}: {v:.3g}" for x, v in list(zip(g["x"], g["g"]))[:: max(1, len(g["x"]) // 8)]))
     nonsticky_curves = None
     if nonsticky:
-        ns_scene = fit_scene("nonsticky", mesh, fps=fps, dtype=jdtype, rise=rise, dt_max=dt_max)
-        ns_names = tuple(n for n in problem.names if n in ("onset", "muscle_gain")) or ("muscle_gain",)
+        ns_scene = fit_scene("nonsticky", mesh, fps=fps, dtype=jdtype, rise=rise, dt_max=dt_max, event=event)
+        ns_names = tuple(n for n in problem.names if n in ("onset", "muscle_gain", "rise")) or ("muscle_gain",)
         _say(progress, "comparison: the best non-sticky fit (" + ", ".join(ns_names) + ")")
         ns_start = {n: result.values[n] for n in ns_names if n in result.values}
         ns = fit(make_problem(ns_scene, target, ns_names, origin=origin), ns_start or None,

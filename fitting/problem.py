@@ -62,6 +62,7 @@ from .target import FITTED_METRICS, Target
 __all__ = [
     "OPENING_RISE",
     "DEFAULT_NAMES",
+    "VIDEO_NAMES",
     "DEFAULT_START",
     "fit_scene",
     "FitProblem",
@@ -88,23 +89,31 @@ COUNT_WEIGHT = 0.25
 OPENING_RISE = 1.0
 #: What a fit of a real video fits by default: the two saliva parameters and two nuisances.
 DEFAULT_NAMES = ("glue_strength", "evaporation_rate", "onset", "muscle_gain")
+#: What :func:`fitting.fit_clip` fits on a video by default: those and the activation ramp's duration
+#: ``rise`` (from the presets' 0.25 s), a nuisance as the onset and the gain are.
+VIDEO_NAMES = DEFAULT_NAMES + ("rise",)
 #: Start values of positive parameters whose scene value is not positive (the presets have no
 #: evaporation): 100 /s, moisture gone from the paper's M0 = 100 in 1 s (the TaL clip fitted ~180 /s).
 DEFAULT_START = {"evaporation_rate": 100.0}
 
 
 def fit_scene(scenario: str, mesh, *, fps: float, dtype=jnp.float32, rise: float = OPENING_RISE,
-              dt_max: float | None = None, activation=None, glue_profile=None, **params) -> Scene:
+              dt_max: float | None = None, activation=None, glue_profile=None, event: bool = False,
+              **params) -> Scene:
     """The smooth (differentiable) scene a fit starts from: the ``scenario`` preset on ``mesh`` at
     ``fps`` with the fitting ramp ``rise``, or ``activation`` rows (times, values) — not the preset's
     own time course (``double``'s two stages, ``speech``'s syllables are forward animations; a fit
     assumes one ramp with its onset and gain as nuisances, or fits a(t) itself); ``glue_profile``: (x, g)
-    rows of the glue along the mouth line instead of the preset's; ``params``: values of
+    rows of the glue along the mouth line instead of the preset's; ``event``: the saliva breaks by the
+    hard switch with its break instants' derivatives (:func:`~jaxlips.lips.saliva.event_damage_update`:
+    the curves of the presets' hard switch; what :func:`fitting.fit_clip` fits a video with), False: the
+    smooth damage of temperature τ (the synthetic demo's; with it a fit of a hard-switch video from
+    ``jaxlips simulate`` stopped 0.9 in loss from the truth); ``params``: values of
     :class:`LipParameters` fields (:meth:`~jaxlips.lips.scene.Scene.with_parameters`)."""
     if activation is None and isinstance(scenario, str) and scenario in SCENARIOS:
         scenario = dataclasses.replace(SCENARIOS[scenario], activation=None)
     scene, _ = scenario_scene(scenario, mesh, fps=fps, dtype=dtype, dt_max=dt_max, hard=False, rise=rise,
-                              activation=activation, glue_profile=glue_profile)
+                              activation=activation, glue_profile=glue_profile, event=event)
     return scene.with_parameters(**params) if params else scene
 
 

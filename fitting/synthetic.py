@@ -64,6 +64,7 @@ def synthetic_video(
     glue_profile=None,
     phase: float = 0.0,
     start: float = 0.0,
+    event: bool = False,
 ) -> SyntheticVideo:
     """Simulate ``scenario`` with ``truth`` (glue_strength, evaporation_rate, optionally onset and
     muscle_gain; ``activation``: (times, values) rows of a(t) instead of the preset's;
@@ -76,7 +77,8 @@ def synthetic_video(
     their onset — and the target keeps those times (its first frame at −phase/fps): the same mouth
     filmed by a camera started at another instant (:mod:`fitting.systematic`). ``start`` (s, clip
     time): the simulation starts at rest there (less the phase), with the moisture of that time, and
-    ``duration`` counts from there: a fit's simulation origin (:func:`fitting.make_problem`)."""
+    ``duration`` counts from there: a fit's simulation origin (:func:`fitting.make_problem`).
+    ``event``: the breaking law of :func:`~fitting.problem.fit_scene` (the smooth damage by default)."""
     from analysis import extract
 
     truth = dict(TRUE_PARAMETERS if truth is None else truth)
@@ -90,7 +92,7 @@ def synthetic_video(
     if not 0.0 <= phase < 1.0:
         raise ValueError(f"phase must be in [0, 1) frames, got {phase}")
     scene = fit_scene(scenario, mesh, fps=fps, dtype=dtype, dt_max=dt_max, rise=rise, activation=activation,
-                      glue_profile=glue_profile, **overrides, **extra)
+                      glue_profile=glue_profile, event=event, **overrides, **extra)
     origin = float(start) - phase / fps
     if origin:
         scene = scene.starting_at(origin)

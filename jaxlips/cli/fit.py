@@ -24,7 +24,7 @@ __all__ = ["add_parser", "run_fit", "add_fit_options", "clip_options"]
 
 #: the start values a fit uses when none is given (fitting.problem, written out so that the parser
 #: is built without importing jax; a test checks they agree)
-HELP_START = "glue_strength 0.08, evaporation_rate 100 /s, muscle_gain 80 m/s^2, onset: aligned to the first opening (s)"
+HELP_START = "glue_strength 0.08, evaporation_rate 100 /s, muscle_gain 80 m/s^2, onset: aligned to the first opening (s), rise 0.25 s (a video)"
 
 
 def add_fit_options(p: argparse.ArgumentParser, *, corpus: bool = False) -> None:
@@ -43,7 +43,7 @@ def add_fit_options(p: argparse.ArgumentParser, *, corpus: bool = False) -> None
     p.add_argument("--resolution", choices=("coarse", "medium", "paper"), default="coarse",
                    help="mouth mesh (default coarse)")
     p.add_argument("--fit", default=None,
-                   help="comma-separated parameters to fit (default: glue_strength,evaporation_rate,onset,muscle_gain"
+                   help="comma-separated parameters to fit (default: glue_strength,evaporation_rate,onset,muscle_gain,rise"
                         + ("" if corpus else "; the synthetic demo: glue_strength,evaporation_rate,muscle_gain") + ")")
     p.add_argument("--start", default="", help=f"start values, e.g. glue_strength=0.1,evaporation_rate=20 (default: "
                    f"{HELP_START})")

@@ -55,6 +55,9 @@ class LipParameters(eqx.Module):
         help="time the muscles start to pull, after the first frame")
     muscle_gain: ArrayLike | None = parameter(
         lambda s: s.muscles.gain, unit="m/s^2", positive=True, help="muscle force per unit nodal mass")
+    rise: ArrayLike | None = parameter(
+        lambda s: s.muscles.rise, unit="s", positive=True,
+        help="duration of the muscles' one activation ramp, onset to full pull (a scene without an activation curve)")
     lambda_max: ArrayLike | None = parameter(
         lambda s: s.lambda_max, unit="", positive=True, help="breaking stretch λ_max of fully glued, moist saliva")
     initial_moisture: ArrayLike | None = parameter(

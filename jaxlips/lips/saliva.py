@@ -45,7 +45,7 @@ from jaxtyping import Array, ArrayLike
 
 from jaxlips.lips.constants import GLUE_STRENGTH, PATCH_GLUE_STRENGTH, PATCH_WIDTH
 
-__all__ = ["layer_stretch", "break_threshold", "damage_update", "central_patch", "glue_pattern"]
+__all__ = ["layer_stretch", "break_threshold", "damage_update", "event_damage_update", "EVENT_WIDTH_MIN", "central_patch", "glue_pattern"]
 
 
 def layer_stretch(f_def: Array, normal: Array) -> Array:
@@ -80,6 +80,34 @@ def damage_update(damage: Array, stretch: Array, threshold: Array, tau: ArrayLik
     s = jax.nn.sigmoid((stretch - threshold) / tau)
     s0 = jax.nn.sigmoid((1.0 - threshold) / tau)
     return jnp.maximum(damage, jnp.clip((s - s0) / (1.0 - s0), 0.0, 1.0))
+
+
+#: The smallest width (stretch units) of :func:`event_damage_update`'s one-step ramp: a floor for an
+#: excess that does not grow (float32 resolves ~1e-7 of a stretch near 1).
+EVENT_WIDTH_MIN = 1e-6
+
+
+def event_damage_update(damage: Array, excess: Array, previous_excess: Array) -> Array:
+    """The hard switch, differentiable through its break instant: ``max(d, clip(e/w, 0, 1))``.
+
+    ``e = λ − λ_c`` is the stretch excess of this step, ``e_prev`` that of the step before, and
+    ``w = e − e_prev`` its growth over the step (at least :data:`EVENT_WIDTH_MIN`). In the step where
+    the excess crosses 0, ``e/w`` is the fraction of the step since the crossing (the crossing instant
+    interpolated linearly within the step), so the element breaks within that step as the hard
+    switch's does, and the damage of that one step moves continuously with the parameters as the
+    crossing instant does: its derivative is the derivative of the break instant times the jump
+    (the event sensitivity of the hard switch), not the derivative of a smooth law at another,
+    softer breaking. Before the crossing the damage is 0, after it 1: the curves are the hard
+    switch's (break frames within one frame of it, ``tests/lips/test_saliva_scene.py``).
+
+    Why (measured on the coarse ``single``, glue 0.1, evaporation 60 /s): after the ramp the zipper
+    front stalls and the corner columns break as the evaporation lowers their threshold, at frames 25,
+    37, 46, 58 for the hard switch; the smooth law (τ = 0.03) damages every column before its
+    threshold and broke them at 12, 13, 15, 37, so a fit of a hard-switch video with it was 0.9 in loss
+    from the truth and recovered neither parameter; this law breaks them at 25, 38, 46, 58.
+    """
+    w = jnp.maximum(excess - previous_excess, EVENT_WIDTH_MIN)
+    return jnp.maximum(damage, jnp.clip(excess / w, 0.0, 1.0))
 
 
 # ---- glue fields (per saliva element, in the order of ``LipMesh.saliva_elements``)

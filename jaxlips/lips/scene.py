@@ -98,6 +98,8 @@ class Scene(eqx.Module):
         corners: (2, 3), mouth_width: natural mouth width (m).
         fps, steps_per_frame: video rate and steps per frame (dt = model.dt).
         hard: zero-temperature (hard switch) damage and exact moisture clamp.
+        event: the hard switch with its break instants' derivatives (:func:`~jaxlips.lips.saliva.event_damage_update`),
+            instead of the smooth damage of temperature ``tau``; ignored when ``hard``.
         glue_profile: a fitted glue profile (:class:`~jaxlips.lips.glue_profile.GlueProfile`) that
             replaces the glue pattern, or None.
         inertia: the slit row's added relative inertia (:mod:`jaxlips.lips.slit_inertia`), None for the
@@ -129,6 +131,7 @@ class Scene(eqx.Module):
     fps: float = eqx.field(static=True)
     steps_per_frame: int = eqx.field(static=True)
     hard: bool = eqx.field(static=True, default=False)
+    event: bool = eqx.field(static=True, default=False)
     formulation: str = eqx.field(static=True, default="scaled")
     glue_profile: GlueProfile | None = None
 
@@ -194,6 +197,7 @@ def make_scene(
     tau: float = DEFAULT_TAU,
     break_filter_time: float = BREAK_FILTER_TIME,
     hard: bool = False,
+    event: bool = False,
     broken: bool = False,
     fps: float = 60.0,
     dt_max: float | None = None,
@@ -220,6 +224,9 @@ def make_scene(
         heal_time: T_heal (s) of the re-forming of broken saliva where the lips touch again
             (:mod:`jaxlips.lips.contact`); ``inf``: breaking only, as the paper.
         hard: hard-switch damage and exact moisture clamp (forward runs).
+        event: the hard switch with the derivative of its break instant instead of the smooth damage
+            of temperature ``tau`` (:func:`~jaxlips.lips.saliva.event_damage_update`; what fits use:
+            their curves are the hard switch's, so they fit what ``jaxlips simulate`` renders).
         broken: start with the whole layer broken (no stickiness at all: the ``nonsticky`` preset; its
             film never re-forms, whatever ``heal_time``).
         fps, dt_max: video rate and the largest allowed time step (see :func:`frame_time_step`);
@@ -313,6 +320,7 @@ def make_scene(
         fps=float(fps),
         steps_per_frame=int(spf),
         hard=hard,
+        event=bool(event) and not hard,
         formulation=formulation,
     )
 

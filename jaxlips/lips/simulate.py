@@ -2,7 +2,9 @@
 
 Order within one step n (t = nΔt): the deformation gradients at u_n; the layer's filtered stretch
 λ̄_n = λ̄_{n−1} + (1 − e^(−Δt/T_f))(λ(u_n) − λ̄_{n−1}) and the damage
-d_n = max(d_{n−1}, σ((λ̄_n − λ_c(t_n))/τ)) (:mod:`jaxlips.lips.saliva`); the internal force with the
+d_n = max(d_{n−1}, σ((λ̄_n − λ_c(t_n))/τ)) (:mod:`jaxlips.lips.saliva`; with ``scene.event`` the
+hard switch with its break instants' derivatives, d_n = max(d_{n−1}, clip(e_n/(e_n − e_{n−1}), 0, 1)),
+e = λ̄ − λ_c); the internal force with the
 saliva scaled by (1 − d_n) (the damage acts in the step it is reached: with a one-step lag the
 scaled formulation's opening trailed the reference's by 0.022 W in height on the coarse ``double``,
 0.0014 W without);
@@ -28,7 +30,7 @@ from jaxlips.errors import SimulationError
 from jaxlips.fem.integrator import central_difference, rollout
 from jaxlips.fem.kernels import ElementKernel, kernel_force_with, lumped_mass
 from jaxlips.lips.contact import contact_force, contact_stiffness, heal
-from jaxlips.lips.saliva import break_threshold, damage_update, layer_stretch
+from jaxlips.lips.saliva import break_threshold, damage_update, event_damage_update, layer_stretch
 from jaxlips.lips.scene import Scene
 from jaxlips.lips.slit_inertia import correct_update
 
@@ -119,7 +121,11 @@ def _run(scene: Scene, n_frames: int, spf: int, hard: bool, progress: bool = Fal
         def breaking(f_def):
             lam = aux.stretch + follow * (layer_stretch(f_def[:, :, n_tissue:], normal) - aux.stretch)
             healed = heal(contact, aux.damage, lam, stick, dt, hard=hard)
-            damage = damage_update(healed, lam, lam_c, scene.tau, hard=hard)
+            if scene.event and not hard:
+                previous = aux.stretch - break_threshold(glue, scene.moisture.stickiness_at(t - dt), scene.lambda_max)
+                damage = event_damage_update(healed, lam - lam_c, previous)
+            else:
+                damage = damage_update(healed, lam, lam_c, scene.tau, hard=hard)
             new = _Aux(damage, jnp.maximum(aux.excess, lam - lam_c), lam)
             return jnp.concatenate([ones, 1.0 - damage]), new
 

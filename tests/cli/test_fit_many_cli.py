@@ -31,10 +31,11 @@ def test_bad_input_is_one_line_and_exit_2(argv, message, tmp_path, capsys):
 def test_the_start_defaults_in_help_are_the_fits():
     from fitting.problem import DEFAULT_START
     from jaxlips.lips.constants import GLUE_STRENGTH
-    from jaxlips.lips.muscles import DEFAULT_MUSCLE_GAIN
+    from jaxlips.lips.muscles import DEFAULT_MUSCLE_GAIN, DEFAULT_RISE
 
     said = dict(re.findall(r"(\w+) ([0-9.]+)", HELP_START))
     assert float(said["glue_strength"]) == GLUE_STRENGTH
     assert float(said["evaporation_rate"]) == DEFAULT_START["evaporation_rate"]
     assert float(said["muscle_gain"]) == DEFAULT_MUSCLE_GAIN
     assert "onset" in HELP_START
+    assert float(said["rise"]) == DEFAULT_RISE

@@ -248,6 +248,48 @@ def test_jvp_matches_central_differences(coarse):
         assert rels[-1] <= 1e-4 and (rels[-1] <= rels[0] or rels[-1] < 1e-6), (k, jv, rels)  # or both at round-off
 
 
+def _break_frames(scene, n):
+    d = np.asarray(simulate(scene, n_frames=n).damage)
+    return np.where((d > 0.5).any(0), (d > 0.5).argmax(0), -1)
+
+
+def test_event_breaking_breaks_every_column_within_a_frame_of_the_hard_switch(coarse):
+    """The fits' law (``event``) against the presets' hard switch, glue 0.1 and evaporation 60 /s: the
+    corner columns break in the stall after the ramp, as the evaporation lowers their threshold (frames
+    25–58), which the smooth law (τ = 0.03) does not reproduce (it breaks them at 12–15: checked too)."""
+    kw = dict(glue_strength=0.1, evaporation_rate=60.0)
+    hard = _break_frames(scenario_scene("single", coarse, **kw)[0], 60)
+    event = _break_frames(scenario_scene("single", coarse, hard=False, event=True, **kw)[0], 60)
+    smooth = _break_frames(scenario_scene("single", coarse, hard=False, **kw)[0], 60)
+    assert (hard >= 0).sum() >= 16 and hard.max() >= 40  # the stall breaks are in the clip
+    assert np.array_equal(hard < 0, event < 0)
+    assert np.abs(hard - event).max() <= 1, (np.sort(hard), np.sort(event))
+    assert np.abs(hard - smooth).max() >= 10  # what the event law fixes
+
+
+def test_event_breaking_jvp_matches_central_differences():
+    """JVP of the gaps through the zipper and the first stall break (frames 9–27) against central
+    differences, float64, w.r.t. glue strength and evaporation rate: the law is continuous in the
+    parameters (the break's step fraction moves with the crossing), so the differences settle at small
+    steps (measured: 5e-4/8e-6 at 1e-5 relative, 5e-6/9e-8 at 1e-6)."""
+    mesh = mouth_mesh("coarse")
+    base, _ = scenario_scene("single", mesh, hard=False, event=True, dtype=jnp.float64)
+    frames = np.array((9, 11, 13, 20, 27))
+
+    @jax.jit
+    def measure(g, phi):
+        return simulate(base.with_parameters(glue_strength=g, evaporation_rate=phi), n_frames=28).gap[frames].sum(1)
+
+    p0 = (jnp.asarray(0.1), jnp.asarray(60.0))
+    for k in range(2):
+        _, jv = jax.jvp(measure, p0, tuple(jnp.asarray(float(i == k)) for i in range(2)))
+        h = 1e-6 * float(p0[k])
+        up, dn = (tuple(p + (s * h if i == k else 0.0) for i, p in enumerate(p0)) for s in (1, -1))
+        fd = (np.asarray(measure(*up)) - np.asarray(measure(*dn))) / (2 * h)
+        assert np.linalg.norm(fd) > 0
+        assert np.linalg.norm(np.asarray(jv) - fd) <= 1e-4 * np.linalg.norm(fd), (k, jv, fd)
+
+
 # ---------------------------------------------------------------- CLI
 
 
