@@ -9,7 +9,8 @@ the frames where both see exactly one opening, and prints the median pixel diffe
 ``fitting.measurement.MEASUREMENT_INSET_PX`` holds.
 
 Run by hand: ``.venv/bin/python benchmarks/calibrate_soft_metrics.py`` (~3 min on 2 cores);
-``--quick``: one short run at one size (checks that the script runs).
+``--quick``: one short run at one size (checks that the script runs). ``--lips``: the inner-lip
+method (``analysis``'s default, what ``jaxlips fit`` measures a video with) instead of the threshold.
 """
 
 from __future__ import annotations
@@ -29,12 +30,13 @@ from jaxlips import Camera, MouthOutline, mouth_mesh, natural_box, profile_metri
 METRICS = ("area", "width", "height")
 
 
-def pairs(mesh, outline, scene, duration, fps, mouth_px):
+def pairs(mesh, outline, scene, duration, fps, mouth_px, method="threshold"):
     pos, dam, _ = simulate(scene, duration).with_rest()
     cam = Camera.around_mouth(mesh, mouth_px)
     box = natural_box(mesh, cam)
     frames = list(render_frames(mesh, pos, dam, cam))
-    curves = extract(list(zip(np.arange(len(frames)) / fps, frames)), box=box, fps=fps, check_mouth=False)
+    curves = extract(list(zip(np.arange(len(frames)) / fps, frames)), box=box, fps=fps, check_mouth=False,
+                     method=method)
     soft = jax.jit(jax.vmap(lambda x, d: profile_metrics(outline, x, d)))(jnp.asarray(pos), jnp.asarray(dam))
     keep = (np.asarray(curves.count) == 1) & (np.asarray(soft["count"]) == 1)
     out = {m: (np.asarray(soft[m])[keep], np.asarray(getattr(curves, m))[keep]) for m in METRICS}
@@ -54,6 +56,8 @@ def main():
         ("double", 1.0, {}, 0.8),
     ]
     sizes = (240, 480)
+    method = "lips" if "--lips" in sys.argv[1:] else "threshold"
+    print(f"analysis method: {method}")
     if "--quick" in sys.argv[1:]:
         runs, sizes = [("single", 0.25, {}, 0.4)], (240,)
     data = {m: ([], []) for m in METRICS}
@@ -62,7 +66,7 @@ def main():
         for name, rise, kw, dur in runs:
             t0 = time.perf_counter()
             scene = fit_scene(name, mesh, fps=fps, rise=rise, **kw)
-            p = pairs(mesh, outline, scene, dur, fps, px)
+            p = pairs(mesh, outline, scene, dur, fps, px, method)
             ww = p["work_width"]
             for m in METRICS:
                 data[m][0].append(p[m][0])

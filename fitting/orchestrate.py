@@ -44,13 +44,16 @@ from .search import search_candidates
 from .solver import LevenbergMarquardt, final_residuals_and_jacobian, least_squares, solve_message, termination_norm
 
 __all__ = ["fit", "fit_clip", "write_outputs", "is_complete", "NONSTICKY_MAX_STEPS", "OUTPUT_FILES", "DEFAULT_STARTS",
-           "DEFAULT_BLUR"]
+           "DEFAULT_BLUR", "REFINE_BLURS"]
 
 
 #: LM runs of a fit with a start search (from the search's best distinct points, see :func:`fit`)
 DEFAULT_STARTS = 3
 #: σ (frames) of the coarse stage's smoothing of the curves over time (see :func:`fit`)
 DEFAULT_BLUR = 2.0
+#: σ (frames) of the stages between the coarse one and the curves as measured, for the hard switch's
+#: event law (see :func:`fit`; :func:`fit_clip` on a video)
+REFINE_BLURS = (1.0, 0.5)
 
 
 def _interp_curves(problem: FitProblem, y) -> np.ndarray:
@@ -160,6 +163,7 @@ def fit(
     search: bool = True,
     starts: int = DEFAULT_STARTS,
     blur: float = DEFAULT_BLUR,
+    refine: tuple[float, ...] = (),
     covariance_method: str = DEFAULT_METHOD,
 ) -> FitResult:
     """Fit ``problem.names`` by Levenberg–Marquardt; ``start`` (natural values by name) defaults to
@@ -189,6 +193,13 @@ def fit(
     the loss is rugged on a scale of a few per cent, with small local minima that stop LM. Measured
     on synthetic clips from a start 2× off: (g, φ) = (0.12, 60) came back at (0.119, 41.0) without
     the coarse stage and at (0.119, 59.6) with it; (0.095, 140) at (0.205, 182) and at (0.095, 140).
+
+    ``refine`` (σ in frames, decreasing, below ``blur``): stages between the coarse one and the curves
+    as measured, each LM from the ends of the one before (:data:`REFINE_BLURS` for a fit that breaks
+    the saliva by the hard switch's event law, whose loss is piecewise smooth: every break moving
+    across a step bends it). Measured on a ``single`` preset video (glue 0.1, evaporation 60 /s,
+    :func:`fit_clip`'s defaults): the fine stage from the coarse end (0.0992, 54.5) rejected every
+    step and stopped at loss 0.130; with (1, 0.5) it went on to (0.1049, 59.5), loss 0.040.
 
     ``covariance_method``: how the standard errors are estimated (:mod:`fitting.covariance`; default
     the autocorrelation-robust sandwich, ``"gauss-newton"`` the plain s² (JᵀJ)⁻¹).
@@ -243,7 +254,7 @@ def fit(
               "smoothed away)", file=sys.stderr, flush=True)
     coarse_runs = _lm_runs(coarse, candidates, solver, max_steps, n_search, progress, history_of, on_step,
                            give_up_ratio=FINE_STAGE_RATIO if coarse is not problem else None)
-    fine_runs = []
+    fine_runs, refined = [], []
     if coarse is not problem:  # the fine stage: the curves as they are, from every coarse end
         if progress is True:
             print("  fine stage: the curves as measured, from each end of the coarse stage", file=sys.stderr, flush=True)
@@ -253,18 +264,27 @@ def fit(
         if progress is True and len(kept) < len(coarse_runs):
             print(f"  ({len(coarse_runs) - len(kept)} coarse end(s) above {FINE_STAGE_RATIO:g}x the best coarse loss: "
                   "not refined)", file=sys.stderr, flush=True)
-        fine_runs = _lm_runs(problem, [(r["y"], r["loss"]) for r in kept], solver, max_steps, 0, progress,
-                             history_of, on_step, label="its loss in the coarse stage", give_up_ratio=FINE_STAGE_RATIO)
-        for f in fine_runs:
-            c = kept[f["index"]]  # the coarse run it refines
-            f["index"] = c["index"]
-            f["history"] = c["history"] + [{**h, "iteration": h["iteration"] + 1000} for h in f["history"]]
+        stages = [dataclasses.replace(problem, blur=jnp.asarray(b, problem.scene.dtype)) for b in refine if 0 < b < blur]
+        for k, stage in enumerate(stages + [problem]):
+            if progress is True and stage is not problem:
+                print(f"  refining: the curves smoothed over {float(stage.blur):g} frames", file=sys.stderr, flush=True)
+            elif progress is True and stages:
+                print("  refining: the curves as measured", file=sys.stderr, flush=True)
+            fine_runs = _lm_runs(stage, [(r["y"], r["loss"]) for r in kept], solver, max_steps, 0, progress,
+                                 history_of, on_step, label="its loss in the stage before", give_up_ratio=FINE_STAGE_RATIO)
+            for f in fine_runs:
+                c = kept[f["index"]]  # the run it refines
+                f["index"] = c["index"]
+                f["history"] = c["history"] + [{**h, "iteration": h["iteration"] + 1000 * (k + 1)} for h in f["history"]]
+            if stage is not problem:
+                kept, refined = sorted(fine_runs, key=lambda r: r["loss"]), refined + fine_runs
     wall = time.perf_counter() - t0
     best = min(fine_runs or coarse_runs, key=lambda r: r["loss"])
     sol, y, res, jac, history = best["sol"], best["y"], best["res"], best["jac"], best["history"]
-    iterations = sum(int(r["sol"].stats["num_steps"]) for r in coarse_runs + fine_runs)
-    n_jacobians = sum(int(r["sol"].stats["num_jacobians"]) for r in coarse_runs + fine_runs)
-    n_trials = sum(int(r["sol"].stats["num_trials"]) for r in coarse_runs + fine_runs)
+    every = coarse_runs + refined + fine_runs
+    iterations = sum(int(r["sol"].stats["num_steps"]) for r in every)
+    n_jacobians = sum(int(r["sol"].stats["num_jacobians"]) for r in every)
+    n_trials = sum(int(r["sol"].stats["num_trials"]) for r in every)
     values = values_of(y)
     stderr, corr = standard_errors(jac, res, flat_names(y), values, lambda n: PARAMETER_INFO[base_name(n)].positive,
                                    method=covariance_method, blocks=problem.num_blocks,
@@ -534,7 +554,7 @@ def fit_clip(
          f"{fps:g} fps)")
     tol = dict(rtol=tolerance, atol=tolerance)
     result = fit(problem, start, max_steps=max_steps, search=search, progress=progress,
-                 covariance_method=stderr_method, starts=starts, **tol)
+                 covariance_method=stderr_method, starts=starts, refine=REFINE_BLURS if event else (), **tol)
     if systematic and measure is not None and not glue_profile:
         from .systematic import PHASES, add_systematic
 
