@@ -91,6 +91,13 @@ def main():
         q = np.percentile(d, [25, 50, 75])
         what = "(measured - soft) * work_width / soft width" if m == "area" else "(measured - soft) * work_width"
         print(f"{m:6s}: {what}: median {q[1]:+.3f} px, quartiles {q[0]:+.3f} / {q[2]:+.3f}")
+    for k, px in enumerate(sizes):  # per mouth size (the runs of one size are consecutive)
+        n = len(runs)
+        for m in METRICS:
+            d = np.concatenate(px_diff[m][k * n:(k + 1) * n])
+            if len(d):
+                q = np.percentile(d, [25, 50, 75])
+                print(f"mouth {px} px, {m:6s}: median {q[1]:+.3f} work px, quartiles {q[0]:+.3f} / {q[2]:+.3f}")
     print("MEASUREMENT = {" + ", ".join(f'"{m}": ({a:.4f}, {b:+.5f})' for m, (a, b) in out.items()) + "}")
 
 

@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array
 
-__all__ = ["MEASUREMENT_INSET_PX", "measured", "soft_curves"]
+__all__ = ["MEASUREMENT_INSET_PX", "LIPS_INSET_PX", "inset_px", "measured", "soft_curves"]
 
 
 #: What the analysis loses of an opening, in pixels of its work image (area: per unit of opening
@@ -26,19 +26,45 @@ __all__ = ["MEASUREMENT_INSET_PX", "measured", "soft_curves"]
 MEASUREMENT_INSET_PX = {"area": 0.99, "width": 0.88, "height": 0.95}
 
 
-def measured(curves: Array, work_width: float) -> Array:
+#: The same for the inner-lip method (``--method lips``, the analysis' default), which finds the lip
+#: edges on the image at its own resolution, so its loss in work pixels depends on the mouth's size:
+#: ``benchmarks/calibrate_soft_metrics.py --lips`` (coarse mesh, single/non-sticky runs, 45 frames a
+#: size), medians by mouth width in pixels. At 480 px (``jaxlips simulate --video``'s renders) the
+#: threshold's insets made the fitted mouth's openings ~2.5 % smaller than the analysis measured them:
+#: a render of (glue, evaporation) = (0.06, 120 /s) had 2.2x the loss of a wrong (0.072, 160) with them,
+#: 0.63x with these.
+LIPS_INSET_PX = {240: {"area": 1.06, "width": 1.21, "height": 1.34}, 480: {"area": 0.17, "width": 0.88, "height": 0.54}}
+#: the smallest inset (work px) of the model: ``shrink`` needs d > 0
+_MIN_INSET_PX = 0.05
+
+
+def inset_px(method: str | None, mouth_px: float | None) -> tuple[float, float, float]:
+    """(area, width, height) insets in work pixels for curves measured by ``method`` (``"lips"``, or
+    the threshold: :data:`MEASUREMENT_INSET_PX`, also for an unknown method) on a mouth ``mouth_px``
+    wide: :data:`LIPS_INSET_PX` interpolated linearly in the size, held beyond its ends."""
+    metrics = ("area", "width", "height")
+    if method != "lips":
+        return tuple(float(MEASUREMENT_INSET_PX[m]) for m in metrics)
+    sizes = sorted(LIPS_INSET_PX)
+    px = float(mouth_px) if mouth_px is not None and np.isfinite(mouth_px) and mouth_px > 0 else float(sizes[0])
+    return tuple(max(_MIN_INSET_PX, float(np.interp(px, sizes, [LIPS_INSET_PX[s][m] for s in sizes]))) for m in metrics)
+
+
+def measured(curves: Array, work_width: float, insets=None) -> Array:
     """The measurement model: soft curves (3, F) (area, width, height) → what the analysis would
-    measure at ``work_width`` px (see the module docstring)."""
+    measure at ``work_width`` px, ``insets`` (3,) work pixels (default :data:`MEASUREMENT_INSET_PX`;
+    see the module docstring and :func:`inset_px`)."""
     area, width, height = curves
     px = 1.0 / work_width
+    d = inset_px(None, None) if insets is None else insets
 
     def shrink(x, d):
         return x - d * (1.0 - jnp.exp(-x / d))
 
     return jnp.stack([
-        shrink(area, MEASUREMENT_INSET_PX["area"] * px * jnp.maximum(width, 1e-3)),
-        shrink(width, MEASUREMENT_INSET_PX["width"] * px),
-        shrink(height, MEASUREMENT_INSET_PX["height"] * px),
+        shrink(area, d[0] * px * jnp.maximum(width, 1e-3)),
+        shrink(width, d[1] * px),
+        shrink(height, d[2] * px),
     ])
 
 

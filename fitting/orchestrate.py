@@ -199,7 +199,8 @@ def fit(
     the saliva by the hard switch's event law, whose loss is piecewise smooth: every break moving
     across a step bends it). Measured on a ``single`` preset video (glue 0.1, evaporation 60 /s,
     :func:`fit_clip`'s defaults): the fine stage from the coarse end (0.0992, 54.5) rejected every
-    step and stopped at loss 0.130; with (1, 0.5) it went on to (0.1049, 59.5), loss 0.040.
+    step and stopped at loss 0.130; with (1, 0.5) it went on to (0.1049, 59.5), loss 0.040 (before the
+    inner-lip method's own insets, :data:`fitting.measurement.LIPS_INSET_PX`; with them (0.1023, 58.5)).
 
     ``covariance_method``: how the standard errors are estimated (:mod:`fitting.covariance`; default
     the autocorrelation-robust sandwich, ``"gauss-newton"`` the plain s² (JᵀJ)⁻¹).

@@ -9,6 +9,7 @@ import numpy as np
 from analysis import CANONICAL_WIDTH
 
 from .errors import FitError
+from .measurement import inset_px
 
 __all__ = ["Target", "FITTED_METRICS"]
 
@@ -28,6 +29,8 @@ class Target:
         source: where the curves came from (a path or a description).
         work_width: the mouth width (px) in the images the analysis measured (its work scale, see
             :mod:`analysis.segment`); the fit's measurement model works in these pixels.
+        insets: (area, width, height) what the analysis loses of an opening, in work pixels, for the
+            method and the mouth size the curves were measured with (:func:`fitting.measurement.inset_px`).
     """
 
     t: np.ndarray
@@ -35,6 +38,7 @@ class Target:
     count: np.ndarray
     source: str = ""
     work_width: float = float(CANONICAL_WIDTH)
+    insets: tuple[float, float, float] = inset_px(None, None)
 
     @staticmethod
     def from_curves(curves, source: str = "") -> "Target":
@@ -52,7 +56,10 @@ class Target:
                 f"{source or 'the video'}: no mouth opening was detected in any frame, so there is nothing to fit "
                 "(check the box with 'jaxlips extract --overlay', or the threshold)"
             )
-        return Target(t=t - t[0], values=values, count=count, source=source, work_width=_work_width(curves))
+        info = getattr(curves, "info", None) or {}
+        insets = inset_px(info.get("method"), getattr(curves, "mouth_width_px", None))
+        return Target(t=t - t[0], values=values, count=count, source=source, work_width=_work_width(curves),
+                      insets=insets)
 
     def window(self, start: float = 0.0, duration: float | None = None) -> "Target":
         """The frames with ``start ≤ t ≤ start + duration``, on the clip's clock (times unchanged: the
@@ -65,7 +72,8 @@ class Target:
         values, count = self.values[:, keep], self.count[keep]
         if not np.any(count > 0) or values[0].max() <= 0:
             raise FitError(f"{self.source or 'curves'}: no mouth opening in the window [{start:g}, {end:g}] s")
-        return Target(t=t, values=values, count=count, source=self.source, work_width=self.work_width)
+        return Target(t=t, values=values, count=count, source=self.source, work_width=self.work_width,
+                      insets=self.insets)
 
     @property
     def start(self) -> float:
