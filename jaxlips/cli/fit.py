@@ -57,7 +57,8 @@ def add_fit_options(p: argparse.ArgumentParser, *, corpus: bool = False) -> None
     p.add_argument("--duration", type=float, default=None,
                    help="length of the fitted window (s; default: to the end if --from is given, else the first opening)")
     p.add_argument("--rise", type=float, default=None,
-                   help="muscle activation ramp (s; default 1.0, the presets' ramp)")
+                   help="muscle activation ramp (s; default for a video 0.25, the presets' ramp and the start of the "
+                        "fitted rise; for the demo 1.0)")
     p.add_argument("--dt-max", type=float, default=None,
                    help="largest time step (s; default the mesh's, set by its tissue: coarse 2.05e-4, medium "
                         "1.25e-4, paper 1.02e-4)")

@@ -9,40 +9,41 @@ the evaporation lowers their threshold, LM refines through curves smoothed over 
 (``fitting.orchestrate.REFINE_BLURS``), and the measurement model takes the inner-lip method's own
 insets (``fitting.measurement.LIPS_INSET_PX``). Measured before these (0.1, 60): glue +31 %,
 evaporation 231 /s (5.7 SE off); with all but the last, (0.06, 120) came back +20 % / +34 %.
+
+Both commands run as a user runs them (subprocesses: float32, no 64-bit mode; under this suite's
+64-bit mode LM's arithmetic differs and the rugged loss of a (0.1, 60) clip ended at -8.7 % in the
+evaporation rate where the command ends at -2.5 %). One pair here, for the suite's time;
+``benchmarks/preset_recovery.py`` fits four, with the figures in its docstring.
 """
 
 from __future__ import annotations
 
-import numpy as np
-import pytest
-
-from fitting import fit_clip
-from jaxlips.cli import main
-
-#: (glue strength, evaporation rate /s): a strong glue drying slowly, whose corners break late one by
-#: one, and a weak glue drying fast, open across the mouth within 10 frames (the defaults: 0.08, 0)
-PAIRS = ((0.1, 60.0), (0.06, 120.0))
+import json
+import subprocess
+import sys
 
 
-@pytest.mark.parametrize("glue, evaporation", PAIRS)
-def test_a_single_preset_video_is_fitted_with_the_default_options(tmp_path, glue, evaporation):
-    truth = {"glue_strength": glue, "evaporation_rate": evaporation}
+def _jaxlips(*args: str) -> None:
+    done = subprocess.run([sys.executable, "-m", "jaxlips.cli", *args], capture_output=True, text=True, timeout=1200)
+    assert done.returncode == 0, done.stderr[-3000:]
+
+
+def test_a_single_preset_video_is_fitted_with_the_default_options(tmp_path):
+    """Weak glue drying fast (0.06, 120 /s; the defaults are 0.08, 0): open across the mouth within 10
+    frames. Measured: 0.0617 ± 0.0054 (+2.9 %), 120.4 ± 2.9 /s (+0.4 %)."""
+    truth = {"glue_strength": 0.06, "evaporation_rate": 120.0}
     video = tmp_path / "v.mp4"
-    rc = main(["simulate", "single", "--resolution", "coarse", "--glue-strength", str(glue),
-               "--evaporation-rate", str(evaporation), "--video", str(video), "--out", str(tmp_path / "sim")])
-    assert rc == 0 and video.exists()
-    result = fit_clip(video, None, nonsticky=False, progress=False)  # the defaults of jaxlips fit v.mp4
-    assert result.converged, result.summary()
-    assert set(result.names) >= {"glue_strength", "evaporation_rate", "onset", "muscle_gain", "rise"}
-    assert result.extra["window"][1] >= 0.9  # the opening to the end of the clip
+    _jaxlips("simulate", "single", "--resolution", "coarse", "--glue-strength", str(truth["glue_strength"]),
+             "--evaporation-rate", str(truth["evaporation_rate"]), "--video", str(video), "--out", str(tmp_path / "sim"))
+    _jaxlips("fit", str(video), "--box", "auto", "--scenario", "single", "--no-nonsticky", "--out", str(tmp_path / "fit"))
+    got = json.loads((tmp_path / "fit" / "params.json").read_text())
+    assert got["converged"], got["message"]
+    assert set(got["parameters"]) >= {"glue_strength", "evaporation_rate", "onset", "muscle_gain", "rise"}
+    assert got["window"][1] >= 0.9  # the opening, to the end of the clip
+    assert "systematic error" in got["stderr_method"]  # the error bars carry the measurement's term
+    assert 0.15 < got["rise"] < 0.4  # the preset's 0.25 s
     for name, true in truth.items():
-        rel = result.values[name] / true - 1
-        z = (result.values[name] - true) / result.stderr[name]
-        print(f"{name}: {result.values[name]:.5g} ± {result.stderr[name]:.2g} ({100 * rel:+.1f} %), true {true:g}, "
-              f"z = {z:+.2f}")
-        assert abs(z) <= 2.5, (name, z, result.summary())
-        # measured (jaxlips fit's output): (0.1, 60) -> 0.1023 ± 0.0041, 58.5 ± 2.3 (+2.3 %, -2.5 %);
-        # (0.06, 120) -> 0.0617 ± 0.0054, 120.4 ± 2.9 (+2.9 %, +0.4 %)
-        assert abs(rel) <= 0.05, (name, rel, result.summary())
-    assert "+render" in result.stderr_method  # the error bars carry the measurement's systematic term
-    assert np.isfinite(result.values["rise"]) and 0.15 < result.values["rise"] < 0.4  # the preset's 0.25 s
+        rel = got[name] / true - 1
+        z = (got[name] - true) / got[f"{name}_stderr"]
+        print(f"{name}: {got[name]:.5g} ± {got[f'{name}_stderr']:.2g} ({100 * rel:+.1f} %), true {true:g}, z = {z:+.2f}")
+        assert abs(rel) <= 0.05 and abs(z) <= 2.5, (name, rel, z)
