@@ -33,6 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
+from jaxlips.lips.muscles import DEFAULT_RISE
 from jaxlips.lips.parameters import PARAMETER_INFO, base_name, flat_names
 
 from .covariance import DEFAULT_METHOD, METHODS, standard_errors
@@ -438,8 +439,6 @@ def fit_clip(
         if out.exists() and not out.is_dir():
             raise FitError(f"--out {out} exists and is not a folder")
         check_writable(out, folder=True)  # before the fit, not after
-    from jaxlips.lips.muscles import DEFAULT_RISE
-
     rise = (OPENING_RISE if source is None else DEFAULT_RISE) if rise is None else float(rise)
     event = source is not None if event is None else bool(event)
     if dt_max is not None and not 0 < dt_max <= 5e-4:

@@ -44,9 +44,9 @@ LEAD = 0.15
 #: the longest window (s). One opening of speech lasts ~0.1–0.4 s and the window ends where the mouth
 #: closes; a mouth that stays open shows the corners break late, one column at a time, as the
 #: evaporation lowers their threshold (the ``single`` preset: frames 25–58 after the first at 8), and
-#: those late breaks are what tells the evaporation rate from the glue strength (a 0.45 s window
-#: of a ``single`` video left the evaporation rate at 55 ± 73 /s for a true 60, the whole 1 s clip at
-#: 54.5 ± 8.3 with the measurement's systematic term; tests/fitting/test_preset_video_fit.py)
+#: those late breaks are what tells the evaporation rate from the glue strength (a ``single`` video,
+#: true 60 /s, with a first version of the event law: 55 ± 73 /s from a 0.45 s window; 54.5 ± 8.3 from
+#: the whole 1 s clip with the measurement's systematic term; benchmarks/preset_recovery.py)
 MAX_DURATION = 1.0
 #: seconds the fit's simulation starts before the start onset (the fit may move the onset earlier by
 #: this much before the model starts with its muscles already pulling)

@@ -122,7 +122,7 @@ def _run(scene: Scene, n_frames: int, spf: int, hard: bool, progress: bool = Fal
             lam = aux.stretch + follow * (layer_stretch(f_def[:, :, n_tissue:], normal) - aux.stretch)
             healed = heal(contact, aux.damage, lam, stick, dt, hard=hard)
             if scene.event and not hard:
-                previous = aux.stretch - break_threshold(glue, scene.moisture.stickiness_at(t - dt), scene.lambda_max)
+                previous = aux.stretch - threshold(t - dt)
                 damage = event_damage_update(healed, lam - lam_c, previous)
             else:
                 damage = damage_update(healed, lam, lam_c, scene.tau, hard=hard)
