@@ -12,6 +12,8 @@ Run by hand: ``.venv/bin/python benchmarks/preset_recovery.py [--pairs 0.1,60 0.
     0.14,  40      0.154 ± 0.011   (+9.7 %)   55.1 ± 5.4  (+38 %)    0.68  / 0.033
     0.05,  80      0.0605 ± 0.012  (+21 %)   169.5 ± 12   (+112 %)   0.031 / 0.026
 
+The error bars above are from before the systematic term's renders used the fitted ``rise`` (they
+used 0.25 s); with it (0.06, 120) reads 0.0617 ± 0.0020 and 120.4 ± 1.5, the values unchanged.
 The last two end in another basin of the loss (the truth's loss is lower): the start search and LM,
 not the measurement, are what is left.
 """

@@ -15,6 +15,7 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
+from jaxlips.lips.parameters import PARAMETER_INFO
 from jaxlips.lips.mesh import LipMesh, mouth_mesh
 from jaxlips.io.video import write_video
 from jaxlips.render.camera import Camera, natural_box
@@ -66,8 +67,9 @@ def synthetic_video(
     start: float = 0.0,
     event: bool = False,
 ) -> SyntheticVideo:
-    """Simulate ``scenario`` with ``truth`` (glue_strength, evaporation_rate, optionally onset and
-    muscle_gain; ``activation``: (times, values) rows of a(t) instead of the preset's;
+    """Simulate ``scenario`` with ``truth`` (glue_strength, evaporation_rate, optionally onset,
+    muscle_gain, rise or any other scalar of :class:`~jaxlips.lips.parameters.LipParameters`;
+    ``activation``: (times, values) rows of a(t) instead of the preset's;
     ``glue_profile``: (x, g) rows of the glue along the mouth line, its mean then ``truth``'s glue
     strength if given), render it (mouth ``mouth_px`` wide) and extract its curves with :mod:`analysis`
     (box: the rendered mouth's natural box; ``method``, ``threshold``, ``teeth``, ``hull``: as
@@ -83,16 +85,14 @@ def synthetic_video(
 
     truth = dict(TRUE_PARAMETERS if truth is None else truth)
     mesh = mouth_mesh(resolution) if isinstance(resolution, (str, tuple)) else resolution
-    overrides = {k: truth[k] for k in ("glue_strength", "evaporation_rate") if k in truth}
-    extra = {}
-    if "onset" in truth:
-        extra["onset"] = truth["onset"]
-    if "muscle_gain" in truth:
-        extra["muscle_gain"] = truth["muscle_gain"]
+    # every scalar parameter given (a fit's values: the ramp time ``rise`` too, which the systematic
+    # term's renders of the fitted mouth must use); the knots of an array parameter are not scalars
+    params = {k: v for k, v in truth.items() if k in PARAMETER_INFO}
+    rise = float(params.pop("rise", rise))  # the scene's ramp
     if not 0.0 <= phase < 1.0:
         raise ValueError(f"phase must be in [0, 1) frames, got {phase}")
     scene = fit_scene(scenario, mesh, fps=fps, dtype=dtype, dt_max=dt_max, rise=rise, activation=activation,
-                      glue_profile=glue_profile, event=event, **overrides, **extra)
+                      glue_profile=glue_profile, event=event, **params)
     origin = float(start) - phase / fps
     if origin:
         scene = scene.starting_at(origin)

@@ -30,7 +30,7 @@ def _jaxlips(*args: str) -> None:
 
 def test_a_single_preset_video_is_fitted_with_the_default_options(tmp_path):
     """Weak glue drying fast (0.06, 120 /s; the defaults are 0.08, 0): open across the mouth within 10
-    frames. Measured: 0.0617 ± 0.0054 (+2.9 %), 120.4 ± 2.9 /s (+0.4 %)."""
+    frames. Measured: 0.0617 ± 0.0020 (+2.9 %, z +0.85), 120.4 ± 1.5 /s (+0.4 %, z +0.29)."""
     truth = {"glue_strength": 0.06, "evaporation_rate": 120.0}
     video = tmp_path / "v.mp4"
     _jaxlips("simulate", "single", "--resolution", "coarse", "--glue-strength", str(truth["glue_strength"]),
