@@ -45,7 +45,7 @@ from .search import search_candidates
 from .solver import LevenbergMarquardt, final_residuals_and_jacobian, least_squares, solve_message, termination_norm
 
 __all__ = ["fit", "fit_clip", "write_outputs", "is_complete", "NONSTICKY_MAX_STEPS", "OUTPUT_FILES", "DEFAULT_STARTS",
-           "DEFAULT_BLUR", "REFINE_BLURS"]
+           "DEFAULT_BLUR", "REFINE_BLURS", "REFINE_STAGE_RATIO"]
 
 
 #: LM runs of a fit with a start search (from the search's best distinct points, see :func:`fit`)
@@ -140,6 +140,13 @@ def _linearised(y, problem):
 #: whose trust region shrinks at 10x an end already refined is in another basin (on the same clip a
 #: fine run from the second coarse end took 16 steps to end at 17.5x the first fine end).
 FINE_STAGE_RATIO = 10.0
+#: With refining stages (``fit(refine=...)``: the event law's video fits), each stage after the coarse
+#: one carries on only the ends within this factor of the best end of the stage before (best first).
+#: Measured on three preset videos of ``benchmarks/preset_recovery.py`` (JVP, float32): an end 1.5x
+#: worse than the best never became the final winner but cost 37 of the 86 iterations on (0.06, 120 /s)
+#: — the winner changed stage once, from an end 1.6x worse, on (0.05, 80 /s), to a point further from
+#: the truth (glue +21 %, evaporation +112 %, against +3 % / +34 % from the best end).
+REFINE_STAGE_RATIO = 1.5
 
 
 class _History:
@@ -196,7 +203,8 @@ def fit(
     the coarse stage and at (0.119, 59.6) with it; (0.095, 140) at (0.205, 182) and at (0.095, 140).
 
     ``refine`` (σ in frames, decreasing, below ``blur``): stages between the coarse one and the curves
-    as measured, each LM from the ends of the one before (:data:`REFINE_BLURS` for a fit that breaks
+    as measured, each LM from the ends of the one before within :data:`REFINE_STAGE_RATIO` of its best
+    (:data:`REFINE_BLURS` for a fit that breaks
     the saliva by the hard switch's event law, whose loss is piecewise smooth: every break moving
     across a step bends it). Measured on a ``single`` preset video (glue 0.1, evaporation 60 /s,
     :func:`fit_clip`'s defaults): the fine stage from the coarse end (0.0992, 54.5) rejected every
@@ -262,11 +270,12 @@ def fit(
             print("  fine stage: the curves as measured, from each end of the coarse stage", file=sys.stderr, flush=True)
         best_coarse = min(r["loss"] for r in coarse_runs)
         # the best coarse end first, so that a later run far above its end is given up early
-        kept = sorted((r for r in coarse_runs if r["loss"] <= FINE_STAGE_RATIO * best_coarse), key=lambda r: r["loss"])
-        if progress is True and len(kept) < len(coarse_runs):
-            print(f"  ({len(coarse_runs) - len(kept)} coarse end(s) above {FINE_STAGE_RATIO:g}x the best coarse loss: "
-                  "not refined)", file=sys.stderr, flush=True)
         stages = [dataclasses.replace(problem, blur=jnp.asarray(b, problem.scene.dtype)) for b in refine if 0 < b < blur]
+        ratio = REFINE_STAGE_RATIO if stages else FINE_STAGE_RATIO
+        kept = sorted((r for r in coarse_runs if r["loss"] <= ratio * best_coarse), key=lambda r: r["loss"])
+        if progress is True and len(kept) < len(coarse_runs):
+            print(f"  ({len(coarse_runs) - len(kept)} coarse end(s) above {ratio:g}x the best coarse loss: "
+                  "not refined)", file=sys.stderr, flush=True)
         for k, stage in enumerate(stages + [problem]):
             if progress is True and stage is not problem:
                 print(f"  refining: the curves smoothed over {float(stage.blur):g} frames", file=sys.stderr, flush=True)
@@ -279,7 +288,12 @@ def fit(
                 f["index"] = c["index"]
                 f["history"] = c["history"] + [{**h, "iteration": h["iteration"] + 1000 * (k + 1)} for h in f["history"]]
             if stage is not problem:
-                kept, refined = sorted(fine_runs, key=lambda r: r["loss"]), refined + fine_runs
+                lowest = min(r["loss"] for r in fine_runs)
+                kept = sorted((r for r in fine_runs if r["loss"] <= REFINE_STAGE_RATIO * lowest), key=lambda r: r["loss"])
+                refined = refined + fine_runs
+                if progress is True and len(kept) < len(fine_runs):
+                    print(f"  ({len(fine_runs) - len(kept)} end(s) above {REFINE_STAGE_RATIO:g}x the best of this stage: "
+                          "not refined further)", file=sys.stderr, flush=True)
     wall = time.perf_counter() - t0
     best = min(fine_runs or coarse_runs, key=lambda r: r["loss"])
     sol, y, res, jac, history = best["sol"], best["y"], best["res"], best["jac"], best["history"]
