@@ -15,6 +15,15 @@ if _OWN_CACHE:
     os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="jaxlips-test-xla-cache-")
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
 
+# Several xdist workers share the cores: each runs XLA, OpenMP and BLAS on one thread, as a corpus worker
+# does (``fitting.corpus.WORKER_ENV``; set before jax starts its backend, inherited by the processes the
+# tests start). Measured on 2 cores, 4 of the longest modules on 2 workers: 191.7 s against 208.4 s.
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    for _k, _v in (("OMP_NUM_THREADS", "1"), ("OPENBLAS_NUM_THREADS", "1"), ("MKL_NUM_THREADS", "1")):
+        os.environ.setdefault(_k, _v)
+    if "xla_cpu_multi_thread_eigen" not in os.environ.get("XLA_FLAGS", ""):
+        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false").strip()
+
 import jax  # noqa: E402
 import pytest  # noqa: E402
 
