@@ -41,7 +41,7 @@ from .errors import FitError
 from .jacobian import residuals_and_jacobian
 from .problem import FitProblem, residuals, simulated_curves, start_values, unknowns, values_of
 from .result import FitResult
-from .search import search_candidates
+from .search import realigned_candidates, search_candidates
 from .solver import LevenbergMarquardt, final_residuals_and_jacobian, least_squares, solve_message, termination_norm
 
 __all__ = ["fit", "fit_clip", "write_outputs", "is_complete", "NONSTICKY_MAX_STEPS", "OUTPUT_FILES", "DEFAULT_STARTS",
@@ -145,7 +145,8 @@ FINE_STAGE_RATIO = 10.0
 #: Measured on three preset videos of ``benchmarks/preset_recovery.py`` (JVP, float32): an end 1.5x
 #: worse than the best never became the final winner but cost 37 of the 86 iterations on (0.06, 120 /s)
 #: — the winner changed stage once, from an end 1.6x worse, on (0.05, 80 /s), to a point further from
-#: the truth (glue +21 %, evaporation +112 %, against +3 % / +34 % from the best end).
+#: the truth (glue +21 %, evaporation +112 %, against +3 % / +34 % from the best end). A run of those
+#: stages is given up once its loss is above this factor times an end before it after a rejected step.
 REFINE_STAGE_RATIO = 1.5
 
 
@@ -173,6 +174,7 @@ def fit(
     blur: float = DEFAULT_BLUR,
     refine: tuple[float, ...] = (),
     covariance_method: str = DEFAULT_METHOD,
+    realign: Callable[[dict[str, float]], dict[str, float]] | None = None,
 ) -> FitResult:
     """Fit ``problem.names`` by Levenberg–Marquardt; ``start`` (natural values by name) defaults to
     the scene's values (:func:`~fitting.problem.start_values`).
@@ -210,6 +212,21 @@ def fit(
     :func:`fit_clip`'s defaults): the fine stage from the coarse end (0.0992, 54.5) rejected every
     step and stopped at loss 0.130; with (1, 0.5) it went on to (0.1049, 59.5), loss 0.040 (before the
     inner-lip method's own insets, :data:`fitting.measurement.LIPS_INSET_PX`; with them (0.1023, 58.5)).
+
+    ``realign`` (with ``search``): values → values with nuisances set anew for them (for a video,
+    :func:`fitting.fit_clip` re-aligns the onset to the video's first opening, as it did for the
+    start): applied to each of the search's candidates, and LM runs from the ``starts`` best of the
+    candidates and their realigned points together (two simulations per candidate). Why: the grid
+    varies the saliva parameters at the start's onset, and a stronger glue opens the model later, so
+    the grid's best point can come with an onset frames off, from which LM slides into another basin.
+    Measured on six ``single`` preset videos (``benchmarks/preset_recovery.py``, glue and evaporation
+    error in %, without → with): (0.1, 60) +2.3/−2.5 → −2.0/−8.0; (0.06, 120) +2.9/+0.4 → the same;
+    (0.14, 40) +9.7/+38 → +6.4/+8.4 (the grid's (0.146, 45) came 4 frames late: coarse loss 1.26,
+    realigned 0.085); (0.05, 80) +3.3/+34 and (0.09, 150) −3.3/−10.3 the same; (0.12, 90) +5.4/+17 →
+    +3.0/+0.5. Mean |error| 4.5 → 3.5 % (glue), 17 → 10 % (evaporation). Realigned points *replacing*
+    the grid's lost (0.06, 120) (+8.3 %), and all six as LM starts lost (0.12, 90): an end is refined
+    only within :data:`REFINE_STAGE_RATIO` of the best coarse end, and the coarse loss does not rank
+    the ends as the fine one does.
 
     ``covariance_method``: how the standard errors are estimated (:mod:`fitting.covariance`; default
     the autocorrelation-robust sandwich, ``"gauss-newton"`` the plain s² (JᵀJ)⁻¹).
@@ -253,6 +270,13 @@ def fit(
                 print(f"  start search: {i}/{n} simulations", file=sys.stderr, flush=True)
 
         found, n_search = search_candidates(coarse, y0, progress=search_progress, start_loss=known, k=starts)
+        if found and realign is not None:
+            def said(values, before, after):
+                if progress is True:
+                    print(f"  realigned: {_brief(values)}  loss {before:.6e} -> {after:.6e}", file=sys.stderr, flush=True)
+
+            found, n_realigned = realigned_candidates(coarse, found, realign, on_each=said)
+            found, n_search = found[:starts], n_search + n_realigned
         if found:
             candidates = found
         if n_search and progress is True:
@@ -262,16 +286,17 @@ def fit(
     if coarse is not problem and progress is True:
         print(f"  coarse stage: the curves smoothed over {blur:g} frames (the loss's small local minima "
               "smoothed away)", file=sys.stderr, flush=True)
+    stages = [dataclasses.replace(problem, blur=jnp.asarray(b, problem.scene.dtype)) for b in refine if 0 < b < blur]
+    # an end above ``ratio`` times the best is not refined: a run stuck above it is given up
+    ratio = REFINE_STAGE_RATIO if stages else FINE_STAGE_RATIO
     coarse_runs = _lm_runs(coarse, candidates, solver, max_steps, n_search, progress, history_of, on_step,
-                           give_up_ratio=FINE_STAGE_RATIO if coarse is not problem else None)
+                           give_up_ratio=ratio if coarse is not problem else None)
     fine_runs, refined = [], []
     if coarse is not problem:  # the fine stage: the curves as they are, from every coarse end
         if progress is True:
             print("  fine stage: the curves as measured, from each end of the coarse stage", file=sys.stderr, flush=True)
         best_coarse = min(r["loss"] for r in coarse_runs)
         # the best coarse end first, so that a later run far above its end is given up early
-        stages = [dataclasses.replace(problem, blur=jnp.asarray(b, problem.scene.dtype)) for b in refine if 0 < b < blur]
-        ratio = REFINE_STAGE_RATIO if stages else FINE_STAGE_RATIO
         kept = sorted((r for r in coarse_runs if r["loss"] <= ratio * best_coarse), key=lambda r: r["loss"])
         if progress is True and len(kept) < len(coarse_runs):
             print(f"  ({len(coarse_runs) - len(kept)} coarse end(s) above {ratio:g}x the best coarse loss: "
@@ -282,7 +307,7 @@ def fit(
             elif progress is True and stages:
                 print("  refining: the curves as measured", file=sys.stderr, flush=True)
             fine_runs = _lm_runs(stage, [(r["y"], r["loss"]) for r in kept], solver, max_steps, 0, progress,
-                                 history_of, on_step, label="its loss in the stage before", give_up_ratio=FINE_STAGE_RATIO)
+                                 history_of, on_step, label="its loss in the stage before", give_up_ratio=ratio)
             for f in fine_runs:
                 c = kept[f["index"]]  # the run it refines
                 f["index"] = c["index"]
@@ -567,8 +592,13 @@ def fit_clip(
     _say(progress, f"fitting {', '.join(problem.names)} on {len(target.t)} frames ({mesh.num_elements} elements, "
          f"{fps:g} fps)")
     tol = dict(rtol=tolerance, atol=tolerance)
+    realign = None
+    if "onset" in problem.names and source is not None and not given_onset:
+        def realign(values):  # the search's candidates re-aligned to the video's first opening, as the start
+            return {**values, "onset": aligned_onset(problem, values, target)}
     result = fit(problem, start, max_steps=max_steps, search=search, progress=progress,
-                 covariance_method=stderr_method, starts=starts, refine=REFINE_BLURS if event else (), **tol)
+                 covariance_method=stderr_method, starts=starts, refine=REFINE_BLURS if event else (),
+                 realign=realign, **tol)
     if systematic and measure is not None and not glue_profile:
         from .systematic import PHASES, add_systematic
 

@@ -9,9 +9,10 @@ from jax.flatten_util import ravel_pytree
 
 from jaxlips.lips.parameters import PARAMETER_INFO
 
-from .problem import FitProblem, residuals
+from .errors import FitError
+from .problem import FitProblem, residuals, unknowns, values_of
 
-__all__ = ["search_start", "search_candidates", "batched_by_default", "SEARCH_LEVELS", "SEARCHED", "DISTINCT"]
+__all__ = ["search_start", "search_candidates", "realigned_candidates", "batched_by_default", "SEARCH_LEVELS", "SEARCHED", "DISTINCT"]
 
 #: Factors tried for each searched parameter before Levenberg–Marquardt: a coarse log grid around the
 #: start (0.45x to 2.2x, steps of ~1.5x), then a finer one around the coarse grid's best point (steps of
@@ -115,3 +116,28 @@ def search_candidates(problem: FitProblem, y0, levels=SEARCH_LEVELS, searched=SE
         if all(np.max(np.abs(pt[idx] - c[idx])) >= DISTINCT for c, _ in chosen):
             chosen.append((pt, loss))
     return [(unravel(jnp.asarray(pt, theta0.dtype)), loss) for pt, loss in chosen], n_sims
+
+
+def realigned_candidates(problem: FitProblem, candidates, realign, *, on_each=None):
+    """The candidates [(unknowns, loss)] of :func:`search_candidates` and, for each, its point with
+    the nuisances set anew by ``realign`` (natural values → values, e.g. the onset re-aligned to the
+    video's first opening) and that point's loss: all together, best first (see
+    :func:`fitting.orchestrate.fit`'s ``realign`` for why). A candidate that ``realign`` refuses
+    (:class:`~fitting.errors.FitError`) or whose realigned point is not finite comes alone.
+    ``on_each(values, loss, realigned loss)`` is called per realigned point. Returns (the list, the
+    number of simulations: two per realigned point, its probe and its loss)."""
+    out, n = [], 0
+    for y, loss in candidates:
+        out.append((y, loss))
+        try:
+            moved = unknowns(problem, realign(values_of(y)), jax.tree_util.tree_leaves(y)[0].dtype)
+        except FitError:
+            continue
+        r = np.asarray(residuals(moved, problem), np.float64)
+        n += 2
+        new = 0.5 * float(np.sum(r**2)) if np.all(np.isfinite(r)) else np.inf
+        if on_each is not None:
+            on_each(values_of(moved), loss, new)
+        if np.isfinite(new):
+            out.append((moved, new))
+    return sorted(out, key=lambda e: e[1]), n

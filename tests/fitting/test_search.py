@@ -50,3 +50,33 @@ def test_candidates_are_the_best_distinct_points(problem):
             assert np.max(np.abs(pts[i] - pts[j])) >= DISTINCT - 1e-9
     r = np.asarray(fitting.residuals(found[2][0], problem), float)
     np.testing.assert_allclose(0.5 * np.sum(r**2), found[2][1], rtol=1e-4)
+
+
+def test_realigned_candidates_come_with_the_grid_s_best_first(problem):
+    """Each candidate, and its point as ``realign`` sets it (here: the evaporation rate to the clip's
+    true 100 /s), with that point's own loss, all sorted by loss; a candidate that ``realign`` refuses
+    comes alone."""
+    from fitting import FitError
+    from fitting.search import realigned_candidates
+
+    y0 = fitting.unknowns(problem, {"glue_strength": 0.16, "evaporation_rate": 200.0})
+    found, _ = search_candidates(problem, y0, ((0.5, 1.0),), k=2)
+
+    def realign(values):
+        if values["glue_strength"] > 0.12:  # refuse one of the two
+            raise FitError("no opening")
+        return {**values, "evaporation_rate": 100.0}
+
+    seen = []
+    out, n = realigned_candidates(problem, found, realign, on_each=lambda v, a, b: seen.append((v, a, b)))
+    refused = [c for c in found if fitting.values_of(c[0])["glue_strength"] > 0.12]
+    assert len(refused) == 1 and n == 2 and len(seen) == 1 and len(out) == 3
+    assert [loss for _, loss in out] == sorted(loss for _, loss in out)
+    values = [fitting.values_of(y) for y, _ in out]
+    for y, loss in found:  # every candidate is kept as it was
+        assert fitting.values_of(y) in values
+    moved, moved_loss = next((y, loss) for y, loss in out if fitting.values_of(y)["evaporation_rate"] == pytest.approx(100.0))
+    assert fitting.values_of(moved)["glue_strength"] == pytest.approx(seen[0][0]["glue_strength"])
+    r = np.asarray(fitting.residuals(moved, problem), float)
+    np.testing.assert_allclose(0.5 * np.sum(r**2), moved_loss, rtol=1e-6)
+    assert seen[0][2] == moved_loss
