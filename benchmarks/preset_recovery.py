@@ -4,18 +4,22 @@ then ``jaxlips fit v.mp4 --box auto --scenario single --no-nonsticky``; prints e
 truth, and the loss at the truth under the fit's own model (is a miss the optimiser's or the model's?).
 
 Run by hand: ``.venv/bin/python benchmarks/preset_recovery.py [--pairs 0.1,60 0.06,120 ...] [--out DIR]``
-(~2 min a pair on 2 cores). Measured (this stop's code, float32, 2 vCPUs):
+(~2–3 min a pair on 2 cores). Measured (session 14: the onset-realigned LM starts, refining ends
+within 1.5x of the best; float32, 2 vCPUs; fits without the systematic term and the non-sticky
+comparison, ``/tmp`` script of the same calls, so no error bars here):
 
-    true (g, φ)    glue                      evaporation /s          loss: fit / at the truth
-    0.10,  60      0.1023 ± 0.0041 (+2.3 %)   58.5 ± 2.3  (−2.5 %)   0.075 / —
-    0.06, 120      0.0617 ± 0.0054 (+2.9 %)  120.4 ± 2.9  (+0.4 %)   0.016 / 0.028
-    0.14,  40      0.154 ± 0.011   (+9.7 %)   55.1 ± 5.4  (+38 %)    0.68  / 0.033
-    0.05,  80      0.0605 ± 0.012  (+21 %)   169.5 ± 12   (+112 %)   0.031 / 0.026
+    true (g, φ)    glue      evaporation   fine loss   (session 13's code: glue / evaporation)
+    0.10,  60      −2.0 %    −8.0 %        0.126       +2.3 % / −2.5 %   (loss 0.075)
+    0.06, 120      +2.9 %    +0.4 %        0.016       +2.9 % / +0.4 %
+    0.14,  40      +6.4 %    +8.4 %        0.138       +9.7 % / +38 %    (loss 0.66; at the truth 0.033)
+    0.05,  80      +3.3 %    +34 %         0.036       +21 % / +112 %    (at the truth 0.026)
+    0.09, 150      −3.3 %    −10.3 %       0.038       −3.3 % / −10.3 % (this session's rule without realignment)
+    0.12,  90      +3.0 %    +0.5 %        0.020       +5.4 % / +17 %    (the same, loss 0.236)
 
-The error bars above are from before the systematic term's renders used the fitted ``rise`` (they
-used 0.25 s); with it (0.06, 120) reads 0.0617 ± 0.0020 and 120.4 ± 1.5, the values unchanged.
-The last two end in another basin of the loss (the truth's loss is lower): the start search and LM,
-not the measurement, are what is left.
+Session 13 (its own code, with error bars): (0.10, 60) 0.1023 ± 0.0041, 58.5 ± 2.3; (0.06, 120)
+0.0617 ± 0.0020, 120.4 ± 1.5. The misses end in nearby local minima of a loss that is rugged below
+~1 % of a parameter (``benchmarks/event_jacobian.py``); on (0.05, 80) the truth's loss is lower
+than the end's, on (0.1, 60) the end's is the higher of the two rules'.
 """
 
 from __future__ import annotations
