@@ -595,7 +595,10 @@ def fit_clip(
     realign = None
     if "onset" in problem.names and source is not None and not given_onset:
         def realign(values):  # the search's candidates re-aligned to the video's first opening, as the start
-            return {**values, "onset": aligned_onset(problem, values, target)}
+            onset = aligned_onset(problem, values, target)
+            if onset < origin:  # the muscles would already pull when the simulation starts at rest
+                raise FitError(f"re-aligned onset {onset:.3f} s is before the simulation's start {origin:.3f} s")
+            return {**values, "onset": onset}
     result = fit(problem, start, max_steps=max_steps, search=search, progress=progress,
                  covariance_method=stderr_method, starts=starts, refine=REFINE_BLURS if event else (),
                  realign=realign, **tol)
