@@ -18,6 +18,8 @@ if _OWN_CACHE:
 # Several xdist workers share the cores: each runs XLA, OpenMP and BLAS on one thread, as a corpus worker
 # does (``fitting.corpus.WORKER_ENV``; set before jax starts its backend, inherited by the processes the
 # tests start). Measured on 2 cores, 4 of the longest modules on 2 workers: 191.7 s against 208.4 s.
+# The values are WORKER_ENV's, written here because importing fitting would load numpy's BLAS (which
+# reads its thread count once, at load) before they are set.
 if os.environ.get("PYTEST_XDIST_WORKER"):
     for _k, _v in (("OMP_NUM_THREADS", "1"), ("OPENBLAS_NUM_THREADS", "1"), ("MKL_NUM_THREADS", "1")):
         os.environ.setdefault(_k, _v)
