@@ -61,7 +61,35 @@ per-column shift of the rest lips' profile (NCC)        0.050       0.21     +0.
 strongest vertical gradients around the seed            0.060       0.17     +0.01  0.76
 =====================================================  ==========  =======  =====  ==========
 
-(The last two were prototypes outside the pipeline, not kept.) With ``--box auto`` (its
+(The last two were prototypes outside the pipeline, not kept.) Variants of this rule measured
+with ``--box auto`` on the same frames and not kept (``benchmarks/bench_analysis.py --labels``
+with the change in place; the baseline is the next paragraph's):
+
+* rest frames chosen again by this walk's own gap (the smallest median gap of the calibration
+  window): open/closed 0.90 -> 0.93 (missed openings 10 -> 3), but median 0.021 -> 0.023, 3 of
+  the TaL clip's 39 rest frames open and GRID lwbsza's r 0.91 -> 0.84;
+* the rest gap taken off in quadrature (sqrt(gap^2 - rest^2): a blurred crease's width and an
+  opening's add in squares): missed openings 10 -> 2, false ones 5 -> 23 (open/closed 0.83); in
+  quadrature for the opening's rows only (open or closed decided as now): p90 0.100 -> 0.093,
+  median 0.021 -> 0.023, frames over 0.05 W 44 -> 43;
+* the upper edge held at most 0.03 W below the rest line (on the labels the upper inner edge is
+  at most 0.026 W below it at 95 % of the open points): median 0.023, open/closed 0.88;
+* the upper walk carried on through textured pixels (teeth: horizontal-gradient energy above
+  2x the rest upper lip's 75th percentile and 2x the same pixel's at rest, only in columns
+  already open, at most 0.15 W above the rest line): open frames' bias -0.014 -> -0.004 W, but
+  44 -> 43 frames off by more than 0.05 W (teeth frames better, 052_aud f219 -0.090 -> -0.013,
+  018_xaud f220 -0.115 -> -0.076; wrinkled lips overshot, 080_aud f1 +0.083 -> +0.143);
+* the opening de-tilted by the rest line's slope before it is measured: 44 -> 41 frames over
+  0.05 W, median 0.021 -> 0.025; ``TEETH`` 25 -> 15 / 8 / 0 levels: p90 0.10 -> 0.11 / 0.16 /
+  0.22; the edges' median across columns over 0.04-0.1 W instead of 3-5 px: p90 0.11.
+
+Where the error is: against the 285 open label points (aperture >= 0.05 W) the walk's upper
+edge (before the rest gap is taken off) is median 0.006 W too low but a quarter of them 0.047 W
+or more, on teeth or a tongue as grey as the lips (at the label points 0.08 W or more open, 29 %
+of the pixels between the labelled edges lie within 10 grey levels of the two lips' levels); its
+lower edge median 0.011 W too low (our bottom is below the label's), a tenth 0.06 W too high. The 44 frames off by more than 0.05 W (28 under, 16
+over) are spread over 19 of the 20 clips (at most 7, 082_aud, whose mouth never closes): no
+single rule of this walk moves them. With ``--box auto`` (its
 close-up corners, :mod:`analysis.autobox`): median 0.021, p90 0.100, bias -0.00, open/closed
 0.90; per clip in ``benchmarks/bench_analysis.py --labels``. Short of issue 11's targets
 (median 0.02, p90 0.05, 95 % agreement): on greyscale close-ups where the teeth are as grey as
