@@ -29,6 +29,23 @@ Measured (2-vCPU CPU, session 12, float32):
   the clip showed two openings on one frame only (28), where the preset's hard switch holds them ~30
   frames; the fit put the peak at 0.00 but 1.48 high against 2.75 (−46 %), with glue strength 0.41 for
   0.135 and evaporation 188 for 100 /s (the two scale together: g·s(M(t)) at the breaks); 131 s.
+
+With ``--event`` (session 15: the clip and the fit break by the hard switch's event law, as a video
+fit does, refined over 1 and 0.5 frames), the same two clips:
+
+* ``--height 1.0 --sigma 0.25 --coefficients 5 --event``: two openings on one frame (24), then one;
+  the fit nearly flat and off-centre: height 0.169 against 0.995 (−83 %), peak at +0.30, max/min
+  1.26, glue 0.0692 for 0.08 (−13 %), evaporation 99.9; 188 s.
+* ``--height 2.75 --sigma 0.2 --coefficients 7 --activation double --duration 0.85 --glue 0.135
+  --event``: two openings on frames 13–29 (17 frames; one frame under the smooth damage), yet the
+  fit came back 0.263 high against 2.749 (−90 %), peak at −0.45, glue 0.153 for 0.135, evaporation
+  129 for 100; the profile coefficients' standard errors ±0.3–0.6 in log glue; 167 s.
+
+So the event law gives the count its signal, but the fit does not follow it: the profile's
+coefficients end within ±0.2 (log glue) of the flat start, where the truth's centre lies 1.3 above
+its sides. A likely reason, not measured here: the count rows' forward-mode Jacobian through the
+event law is no better than the other rows' (``benchmarks/event_jacobian.py``). Not recovered
+either way.
 """
 
 from __future__ import annotations
@@ -50,9 +67,12 @@ def main(argv=None) -> int:
                          "two-stage pull (jaxlips.lips.presets.DOUBLE_ACTIVATION)")
     ap.add_argument("--duration", type=float, default=0.8, help="the clip (s)")
     ap.add_argument("--glue", type=float, default=0.08, help="the true glue strength (the profile's mean)")
+    ap.add_argument("--event", action="store_true",
+                    help="break the saliva by the hard switch's event law in the clip and the fit (what a video "
+                         "fit uses; the LM refining stages fitting.orchestrate.REFINE_BLURS), not the smooth damage")
     a = ap.parse_args(argv)
 
-    from fitting.orchestrate import fit
+    from fitting.orchestrate import REFINE_BLURS, fit
     from fitting.problem import COUNT_WEIGHT, fit_scene, make_problem
     from fitting.profile import profile_report
     from fitting.synthetic import synthetic_video
@@ -64,15 +84,15 @@ def main(argv=None) -> int:
     g = 0.08 * (1.0 + a.height * np.exp(-0.5 * ((x - a.centre) / a.sigma) ** 2))
     truth = {"glue_strength": a.glue, "evaporation_rate": 100.0}
     t0 = time.perf_counter()
-    sv = synthetic_video(truth=truth, glue_profile=(x, g), duration=a.duration, activation=activation)
+    sv = synthetic_video(truth=truth, glue_profile=(x, g), duration=a.duration, activation=activation, event=a.event)
     print("openings per frame:", "".join(map(str, np.asarray(sv.curves.count))), flush=True)
     n = int(a.coefficients)
-    scene = fit_scene("single", sv.mesh, fps=sv.fps, activation=activation).with_glue_profile(n)
+    scene = fit_scene("single", sv.mesh, fps=sv.fps, activation=activation, event=a.event).with_glue_profile(n)
     names = ("glue_strength", "evaporation_rate", "muscle_gain", "glue_profile")
     problem = make_problem(scene, sv.target, names, count_weight=COUNT_WEIGHT)
     start = {"glue_strength": 2.0 * a.glue, "evaporation_rate": 200.0, "muscle_gain": float(scene.muscles.gain),
              "glue_profile": np.zeros(n)}
-    r = fit(problem, start, progress=True)
+    r = fit(problem, start, progress=True, refine=REFINE_BLURS if a.event else ())
     rep = profile_report(problem, r)
     gx, gg = np.asarray(rep["x"]), np.asarray(rep["g"])
     gt = np.interp(gx, x, g)

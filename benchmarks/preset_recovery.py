@@ -20,6 +20,19 @@ Session 13 (its own code, with error bars): (0.10, 60) 0.1023 ± 0.0041, 58.5 ±
 0.0617 ± 0.0020, 120.4 ± 1.5. The misses end in nearby local minima of a loss that is rugged below
 ~1 % of a parameter (``benchmarks/event_jacobian.py``); on (0.05, 80) the truth's loss is lower
 than the end's, on (0.1, 60) the end's is the higher of the two rules'.
+
+How fragile a pass is (session 15, the (0.06, 120) video of ``tests/fitting/test_preset_video_fit.py``,
+fits with ``--box 42,0,476,288 --no-systematic``): the same video rendered once more with the saliva's
+front face drawn by its stretch (a dark crease at rest; a change tried in ``jaxlips/render/painter.py``
+and not kept) measured within 1e-4 W² in area and 0 in width and height, frame by frame; the fit came
+back at glue 0.0698, evaporation 122.8 (+16 %, +2.3 %; loss 0.057) against 0.0617, 120.4 (loss
+0.016). The two fits part in the coarse stage: from the same three starts, the first LM run ended at
+(0.067, 125) on one and at (0.077, 185) on the other, so the refined ends differ, and the refining
+stages then rejected every step from (0.0698, 122.8). Refining every end within 10x (the rule before
+:data:`fitting.orchestrate.REFINE_STAGE_RATIO`): 0.0617 and 0.0741 (+24 %, evaporation 187). A
+coarse stage over 4 frames, refined over 2, 1 and 0.5: 0.0615 / 119.1 and 0.0658 / 128.8 (+9.6 %,
++7.3 %). So whether a clip passes within 5 % turns on perturbations far below what any camera
+measures: the misses above are of the same kind, and the error bars do not include them.
 """
 
 from __future__ import annotations
