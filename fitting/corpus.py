@@ -51,7 +51,7 @@ REPORTED = ("glue_strength", "evaporation_rate", "onset", "muscle_gain")
 #: Columns of ``results.csv``, before the parameters' (value and standard error per parameter).
 RESULT_COLUMNS = (
     "clip", "source", "status", "converged", "error", "l2_ratio_area", "l2_ratio_width", "l2_ratio_height",
-    "iterations", "simulations", "wall_time_s", "worker",
+    "iterations", "simulations", "wall_time_s", "worker", "undetermined",
 )
 
 
@@ -110,6 +110,8 @@ def _row_of(doc: dict, clip: str, name: str, status: str) -> dict:
         "l2_ratio_area": ratio.get("area"), "l2_ratio_width": ratio.get("width"), "l2_ratio_height": ratio.get("height"),
         "iterations": doc.get("iterations"), "simulations": doc.get("simulations"),
         "wall_time_s": doc.get("total_wall_time_s", doc.get("wall_time_s")), "worker": doc.get("worker", ""),
+        # the parameters the clip did not determine (fitting.identifiability), space-separated
+        "undetermined": " ".join((doc.get("identifiability") or {}).get("undetermined", [])),
     }
     for n in doc.get("parameters", []):
         row[n] = doc.get(n)

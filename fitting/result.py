@@ -11,6 +11,9 @@ import numpy as np
 
 from jaxlips.io.json_file import jsonable
 
+from jaxlips.lips.parameters import PARAMETER_INFO, base_name
+
+from .identifiability import identifiability, identifiability_lines
 from .target import FITTED_METRICS
 
 __all__ = ["FitResult", "RENDER_SUFFIX"]
@@ -113,6 +116,7 @@ class FitResult:
             l2_fitted=self.l2("fitted"),
             l2_start=self.l2("start"),
             history=self.history,
+            identifiability=self.identifiability(),
         )
         out.update(self.extra)
         return out
@@ -124,7 +128,12 @@ class FitResult:
         ]
         for n in self.names:
             lines.append(f"  {n:17s} = {self.values[n]:.6g} ± {self.stderr[n]:.2g}   (start {self.start[n]:.6g})")
-        return "\n".join(lines)
+        return "\n".join(lines + identifiability_lines(self.identifiability()))
+
+    def identifiability(self) -> dict:
+        """What the clip did not determine (:func:`fitting.identifiability.identifiability`)."""
+        return identifiability(self.names, self.values, self.stderr, self.correlation,
+                               lambda n: PARAMETER_INFO[base_name(n)].positive if base_name(n) in PARAMETER_INFO else False)
 
     def write_json(self, path: str | os.PathLike) -> None:
         from jaxlips.io.atomic import atomic_open
