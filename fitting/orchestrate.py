@@ -430,7 +430,8 @@ def fit_clip(
         scenario, resolution: the fitted scene's preset (``single``/``double``) and mouth mesh.
         names: the fitted parameters (default: glue strength, evaporation rate, onset, muscle gain;
             the demo: without the onset). start: start values by name (default: physical defaults,
-            the onset aligned to the video's first opening).
+            the onset aligned to the video's first opening); a parameter given here but not fitted
+            is held at its value (not with ``whole_clip``).
         box, method, threshold, teeth, hull: the video analysis, as ``jaxlips extract``
             (``method`` None: ``lips``, or ``threshold`` when a number is given as ``threshold``).
         window: (start, duration) in s of the fitted part (duration None: to the end); default the
@@ -497,6 +498,7 @@ def fit_clip(
     if glue_profile and not (2 if not symmetric else 1) <= glue_profile <= 16:
         raise FitError(f"--glue-profile takes 2 to 16 coefficients (1 to 16 with --symmetric), got {glue_profile}")
     start = dict(start or {})
+    user_start = dict(start)  # what the caller gave (the demo adds its own starts below)
     jdtype = jnp.dtype(dtype)
     given_truth, truth = truth, None
     t0 = time.perf_counter()
@@ -578,6 +580,18 @@ def fit_clip(
         if "glue_strength" not in names:
             raise FitError("--glue-profile needs glue_strength among the fitted parameters (the profile's mean)")
         shape = dict(count_weight=COUNT_WEIGHT)
+    # start values of parameters that are not fitted hold them there (a typo is an error, not ignored)
+    held = {k: v for k, v in user_start.items() if k not in names}
+    if held:
+        unknown = [k for k in held if k not in PARAMETER_INFO or k in ("activation", "glue_profile")]
+        if unknown:
+            raise FitError(f"--start: unknown parameter(s) {', '.join(unknown)}: choose from "
+                           + ", ".join(k for k in PARAMETER_INFO if k not in ("activation", "glue_profile")))
+        bad = [k for k, v in held.items() if PARAMETER_INFO[k].positive and not v > 0]
+        if bad:
+            raise FitError(f"--start: {', '.join(bad)} must be positive")
+        scene = scene.with_parameters(**{k: jnp.asarray(v, jdtype) for k, v in held.items()})
+        _say(progress, "held at their --start values (not fitted): " + ", ".join(f"{k}={v:g}" for k, v in held.items()))
     problem = make_problem(scene, target, names, **shape)
     given_onset = "onset" in start
     start = {**start_values(problem), **start}
@@ -623,6 +637,9 @@ def fit_clip(
     nonsticky_curves = None
     if nonsticky:
         ns_scene = fit_scene("nonsticky", mesh, fps=fps, dtype=jdtype, rise=rise, dt_max=dt_max, event=event)
+        nuisance = {k: v for k, v in held.items() if k in ("onset", "muscle_gain", "rise")}
+        if nuisance:  # the same held nuisances as the sticky fit
+            ns_scene = ns_scene.with_parameters(**{k: jnp.asarray(v, jdtype) for k, v in nuisance.items()})
         ns_names = tuple(n for n in problem.names if n in ("onset", "muscle_gain", "rise")) or ("muscle_gain",)
         _say(progress, "comparison: the best non-sticky fit (" + ", ".join(ns_names) + ")")
         ns_start = {n: result.values[n] for n in ns_names if n in result.values}

@@ -46,7 +46,7 @@ def add_fit_options(p: argparse.ArgumentParser, *, corpus: bool = False) -> None
                    help="comma-separated parameters to fit (default: glue_strength,evaporation_rate,onset,muscle_gain,rise"
                         + ("" if corpus else "; the synthetic demo: glue_strength,evaporation_rate,muscle_gain") + ")")
     p.add_argument("--start", default="", help=f"start values, e.g. glue_strength=0.1,evaporation_rate=20 (default: "
-                   f"{HELP_START})")
+                   f"{HELP_START}); a parameter given here that --fit leaves out is held at its value")
     p.add_argument("--max-steps", type=int, default=30, help="Levenberg-Marquardt iterations at most (default 30)")
     p.add_argument("--tolerance", type=float, default=1e-3,
                    help="stop when a step changes the log parameters (and the onset, in s) by less than this "

@@ -388,3 +388,38 @@ def test_clips_of_other_work_widths_share_one_compiled_program(mesh):
             for w in (180.0, 240.0))
     assert jax.tree.structure(a) == jax.tree.structure(b)
     assert float(a.work_width) == 180.0 and float(b.work_width) == 240.0
+
+
+def test_a_start_value_of_a_parameter_that_is_not_fitted_holds_it(tmp_path, monkeypatch, capsys):
+    """``--start evaporation_rate=37`` with ``--fit`` leaving it out: the fitted scene has 37 /s (it was
+    silently the preset's value before), the non-sticky comparison holds the same nuisances, and a
+    misspelt or non-positive held value is a one-line error, not ignored."""
+    import fitting.orchestrate as orch
+    from analysis.curves import Curves, write_csv
+
+    t = np.arange(12) / 30.0
+    lift = np.clip((t - 0.1) / 0.2, 0, 1)
+    csv = tmp_path / "open.csv"
+    write_csv(Curves(frame=np.arange(12), t=t, count=(lift > 0).astype(int), area=0.05 * lift, width=0.8 * lift,
+                     height=0.2 * lift, total_area=0.05 * lift), csv)
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def fake_fit(problem, start=None, **kw):
+        seen.append(problem)
+        raise Stop
+
+    monkeypatch.setattr(orch, "fit", fake_fit)
+    with pytest.raises(Stop):
+        orch.fit_clip(csv, names=("glue_strength", "muscle_gain"), window=(0.0, None), progress=True,
+                      start={"evaporation_rate": 37.0, "rise": 0.3, "glue_strength": 0.1})
+    (problem,) = seen
+    held = problem.scene.parameters(("evaporation_rate", "rise", "glue_strength")).values()
+    assert held["evaporation_rate"] == pytest.approx(37.0) and held["rise"] == pytest.approx(0.3)
+    assert "held at their --start values (not fitted): evaporation_rate=37, rise=0.3" in capsys.readouterr().err
+    for bad, msg in (({"evaporaton_rate": 37.0}, "unknown parameter(s) evaporaton_rate"),
+                     ({"evaporation_rate": 0.0}, "evaporation_rate must be positive")):
+        with pytest.raises(FitError, match=msg.replace("(", r"\(").replace(")", r"\)")):
+            orch.fit_clip(csv, names=("glue_strength",), window=(0.0, None), progress=False, start=bad)
