@@ -99,6 +99,6 @@ def identifiability_lines(report: dict) -> list[str]:
             lines.append(f"  the clip fixes {a} * {b}^{c['exponent']:.3g} = {c['value']:.4g} "
                          f"± {100 * c['relative_stderr']:.2g} %")
     if any(set(d["parameters"]) == {"glue_strength", "evaporation_rate"} for d in report["degenerate"]):
-        lines.append("  (one opening measures the glue at its moisture only: fit more openings, --whole-clip, "
-                     "or hold one of the two, --fit without it and --start its value)")
+        lines.append("  (one opening measures the glue at its moisture only: hold one of the two, leaving it out of "
+                     "--fit and giving its value with --start, or fit more openings, --whole-clip)")
     return lines
