@@ -431,7 +431,7 @@ def fit_clip(
         names: the fitted parameters (default: glue strength, evaporation rate, onset, muscle gain;
             the demo: without the onset). start: start values by name (default: physical defaults,
             the onset aligned to the video's first opening); a parameter given here but not fitted
-            is held at its value (not with ``whole_clip``).
+            is held at its value (with ``whole_clip``: refused, not supported yet).
         box, method, threshold, teeth, hull: the video analysis, as ``jaxlips extract``
             (``method`` None: ``lips``, or ``threshold`` when a number is given as ``threshold``).
         window: (start, duration) in s of the fitted part (duration None: to the end); default the
@@ -548,7 +548,12 @@ def fit_clip(
                                  duration=target.end - origin + 1.0 / fps, **how)
             return sv.target.window(target.start - phase / fps, target.end - target.start)
     if whole_clip:
-        from .clip import fit_whole_clip
+        from .clip import WHOLE_CLIP_NAMES, fit_whole_clip
+
+        other = [k for k in user_start if k not in WHOLE_CLIP_NAMES]
+        if other:  # refused, not ignored: the whole-clip fit builds its own scenes
+            raise FitError(f"--start {', '.join(other)}: --whole-clip fits {', '.join(WHOLE_CLIP_NAMES)} and cannot "
+                           "hold other parameters yet")
 
         tol = dict(tolerance=tolerance)
         result, ns, problem = fit_whole_clip(

@@ -423,3 +423,16 @@ def test_a_start_value_of_a_parameter_that_is_not_fitted_holds_it(tmp_path, monk
                      ({"evaporation_rate": 0.0}, "evaporation_rate must be positive")):
         with pytest.raises(FitError, match=msg.replace("(", r"\(").replace(")", r"\)")):
             orch.fit_clip(csv, names=("glue_strength",), window=(0.0, None), progress=False, start=bad)
+
+
+def test_the_whole_clip_fit_refuses_to_hold_parameters_it_cannot(tmp_path):
+    import fitting.orchestrate as orch
+    from analysis.curves import Curves, write_csv
+
+    t = np.arange(12) / 30.0
+    lift = np.clip((t - 0.1) / 0.2, 0, 1)
+    csv = tmp_path / "open.csv"
+    write_csv(Curves(frame=np.arange(12), t=t, count=(lift > 0).astype(int), area=0.05 * lift, width=0.8 * lift,
+                     height=0.2 * lift, total_area=0.05 * lift), csv)
+    with pytest.raises(FitError, match="--whole-clip fits glue_strength, evaporation_rate, activation"):
+        orch.fit_clip(csv, whole_clip=True, progress=False, start={"muscle_gain": 60.0})
