@@ -13,6 +13,7 @@ Modules: :mod:`~fitting.target` (the video's curves), :mod:`~fitting.measurement
 analysis would measure of a simulation), :mod:`~fitting.problem` (unknowns, residuals),
 :mod:`~fitting.jacobian` (streamed forward-mode Jacobian), :mod:`~fitting.solver`
 (Levenberg–Marquardt), :mod:`~fitting.search` (start search), :mod:`~fitting.covariance`,
+:mod:`~fitting.identifiability` (what the clip did not determine, in words),
 :mod:`~fitting.window` (the first opening of a clip), :mod:`~fitting.orchestrate` (:func:`fit` of a
 problem, :func:`fit_clip` of a clip end to end), :mod:`~fitting.corpus` (:func:`fit_many`: a corpus
 on Dask), :mod:`~fitting.result`, :mod:`~fitting.synthetic` (a rendered mouth with known
