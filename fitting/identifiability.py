@@ -29,13 +29,15 @@ from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["DEGENERATE_CORRELATION", "UNDETERMINED_RELATIVE", "MAX_LISTED", "identifiability", "identifiability_lines"]
+__all__ = ["DEGENERATE_CORRELATION", "UNDETERMINED_RELATIVE", "NO_EFFECT", "MAX_LISTED", "identifiability", "identifiability_lines"]
 
 #: a pair of parameters with |correlation| at least this is reported as not determined separately
 DEGENERATE_CORRELATION = 0.99
 #: a positive parameter whose standard error exceeds this share of its value is reported as undetermined
 #: (±1 in its logarithm: the clip allows anything within a factor e either way)
 UNDETERMINED_RELATIVE = 1.0
+#: a Jacobian column below this share of the largest is "no effect" (float32 residuals: ~1e-7 of a column is noise)
+NO_EFFECT = 1e-6
 #: pairs named in the summary at most (a whole clip's activation knots can make many; params.json has all)
 MAX_LISTED = 6
 
@@ -55,11 +57,17 @@ def _best_combination(a: float, b: float, se_a: float, se_b: float, rho: float) 
 
 
 def identifiability(names: Sequence[str], values: Mapping[str, float], stderr: Mapping[str, float],
-                    correlation: np.ndarray, positive: Callable[[str], bool]) -> dict:
-    """``{"undetermined": [name, ...], "degenerate": [{"parameters": [a, b], "correlation": r,
-    "combination": {"exponent": k, "value": a·b^k, "relative_stderr": s} or None}, ...]}`` (module doc);
-    ``positive(name)``: whether the parameter is fitted as its logarithm."""
+                    correlation: np.ndarray, positive: Callable[[str], bool], jacobian: np.ndarray | None = None) -> dict:
+    """``{"undetermined": [name, ...], "no_effect": [name, ...], "degenerate": [{"parameters": [a, b],
+    "correlation": r, "combination": {"exponent": k, "value": a·b^k, "relative_stderr": s} or None},
+    ...]}`` (module doc); ``positive(name)``: whether the parameter is fitted as its logarithm;
+    ``jacobian`` (R, P), the residuals' at the end (optional): ``no_effect`` lists the parameters whose
+    column is zero there (the curves do not move with them at all: their error is infinite)."""
     corr = np.asarray(correlation, float)
+    no_effect = []
+    if jacobian is not None and np.ndim(jacobian) == 2 and np.shape(jacobian)[1] == len(names):
+        norms = np.linalg.norm(np.asarray(jacobian, float), axis=0)
+        no_effect = [n for n, c in zip(names, norms) if not c > NO_EFFECT * max(float(norms.max()), 1e-300)]
     undetermined = []
     for n in names:
         v, s = float(values[n]), float(stderr[n])
@@ -76,7 +84,7 @@ def identifiability(names: Sequence[str], values: Mapping[str, float], stderr: M
             if positive(a) and positive(b) and values[a] > 0 and values[b] > 0:
                 combo = _best_combination(float(values[a]), float(values[b]), float(stderr[a]), float(stderr[b]), r)
             degenerate.append({"parameters": [a, b], "correlation": r, "combination": combo})
-    return {"undetermined": undetermined, "degenerate": degenerate}
+    return {"undetermined": undetermined, "no_effect": no_effect, "degenerate": degenerate}
 
 
 def identifiability_lines(report: dict) -> list[str]:
@@ -87,6 +95,9 @@ def identifiability_lines(report: dict) -> list[str]:
     if report["undetermined"]:
         lines.append("  not determined by this clip (standard error beyond the value): "
                      + ", ".join(report["undetermined"]))
+    if report.get("no_effect"):
+        lines.append("  no effect at all on the fitted curves at these values (a zero Jacobian column; for the saliva: "
+                     "it never breaks in the window, or is broken from its start): " + ", ".join(report["no_effect"]))
     pairs = report["degenerate"]
     if pairs:
         more = f" and {len(pairs) - MAX_LISTED} more (params.json)" if len(pairs) > MAX_LISTED else ""

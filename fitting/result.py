@@ -133,7 +133,8 @@ class FitResult:
     def identifiability(self) -> dict:
         """What the clip did not determine (:func:`fitting.identifiability.identifiability`)."""
         return identifiability(self.names, self.values, self.stderr, self.correlation,
-                               lambda n: PARAMETER_INFO[base_name(n)].positive if base_name(n) in PARAMETER_INFO else False)
+                               lambda n: PARAMETER_INFO[base_name(n)].positive if base_name(n) in PARAMETER_INFO else False,
+                               self.jacobian)
 
     def write_json(self, path: str | os.PathLike) -> None:
         from jaxlips.io.atomic import atomic_open

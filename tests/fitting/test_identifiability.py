@@ -18,20 +18,21 @@ from fitting.result import FitResult
 POSITIVE = {"glue_strength": True, "evaporation_rate": True, "onset": False, "muscle_gain": True}
 
 
-def _result(values, stderr, corr):
+def _result(values, stderr, corr, jacobian=None):
     names = tuple(values)
     t = np.arange(4) / 60
     z = np.zeros((3, 4))
     return FitResult(names=names, values=values, start=dict(values), stderr=stderr, correlation=np.asarray(corr),
                      converged=True, message="ok", iterations=1, n_residual_evals=1, n_jacobian_evals=1, wall_time=0.0,
-                     loss=0.0, start_loss=0.0, t=t, target=z, fitted=z, start_curves=z, residuals=np.zeros(12))
+                     loss=0.0, start_loss=0.0, t=t, target=z, fitted=z, start_curves=z, residuals=np.zeros(12),
+                     jacobian=jacobian)
 
 
 def test_a_well_determined_fit_says_nothing_more():
     r = _result({"glue_strength": 0.08, "evaporation_rate": 100.0, "onset": 0.01},
                 {"glue_strength": 0.002, "evaporation_rate": 3.0, "onset": 0.004},
                 [[1, 0.5, -0.3], [0.5, 1, 0.2], [-0.3, 0.2, 1]])
-    assert r.identifiability() == {"undetermined": [], "degenerate": []}
+    assert r.identifiability() == {"undetermined": [], "no_effect": [], "degenerate": []}
     assert len(r.summary().splitlines()) == 4  # the convergence line and one per parameter
 
 
@@ -89,3 +90,19 @@ def test_only_pairs_at_the_threshold_count_and_long_lists_are_cut():
     assert len(rep["degenerate"]) == n * (n - 1) // 2 - 1
     line = identifiability_lines(rep)[0]
     assert line.count("/") == MAX_LISTED and f"and {len(rep['degenerate']) - MAX_LISTED} more" in line
+
+
+def test_parameters_the_curves_do_not_move_with_are_named():
+    """A tal80dlc window (060_aud) came back at its start glue and evaporation ± inf: the saliva had no
+    effect on the fitted curves there. A zero Jacobian column says so; a small but real one does not."""
+    rng = np.random.default_rng(0)
+    jac = rng.normal(size=(12, 3))
+    jac[:, 0] = 0.0
+    jac[:, 1] *= 1e-4  # weak, not nothing
+    r = _result({"glue_strength": 0.08, "evaporation_rate": 100.0, "muscle_gain": 26.0},
+                {"glue_strength": np.inf, "evaporation_rate": 50.0, "muscle_gain": 2.4},
+                np.where(np.eye(3) > 0, 1.0, np.nan), jacobian=jac)
+    rep = r.identifiability()
+    assert rep["no_effect"] == ["glue_strength"] and rep["undetermined"] == ["glue_strength"]
+    assert rep["degenerate"] == []  # NaN correlations are not pairs
+    assert "no effect at all on the fitted curves at these values" in r.summary()
