@@ -74,10 +74,12 @@ def identifiability(names: Sequence[str], values: Mapping[str, float], stderr: M
         if not np.isfinite(s) or (positive(n) and s > UNDETERMINED_RELATIVE * abs(v)):
             undetermined.append(n)
     degenerate = []
+    if corr.shape != (len(names), len(names)):
+        corr = np.full((len(names), len(names)), np.nan)
     for i, a in enumerate(names):
         for j in range(i + 1, len(names)):
             b = names[j]
-            r = float(corr[i, j]) if corr.shape == (len(names), len(names)) else float("nan")
+            r = float(corr[i, j])
             if not (np.isfinite(r) and abs(r) >= DEGENERATE_CORRELATION):
                 continue
             combo = None

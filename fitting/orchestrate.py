@@ -34,7 +34,7 @@ import numpy as np
 import optimistix as optx
 
 from jaxlips.lips.muscles import DEFAULT_RISE
-from jaxlips.lips.parameters import PARAMETER_INFO, base_name, flat_names
+from jaxlips.lips.parameters import PARAMETER_INFO, base_name, flat_names, is_positive
 
 from .covariance import DEFAULT_METHOD, METHODS, standard_errors
 from .errors import FitError
@@ -44,7 +44,7 @@ from .result import FitResult
 from .search import realigned_candidates, search_candidates
 from .solver import LevenbergMarquardt, final_residuals_and_jacobian, least_squares, solve_message, termination_norm
 
-__all__ = ["fit", "fit_clip", "write_outputs", "is_complete", "NONSTICKY_MAX_STEPS", "OUTPUT_FILES", "DEFAULT_STARTS",
+__all__ = ["fit", "fit_clip", "write_outputs", "is_complete", "NONSTICKY_MAX_STEPS", "NONSTICKY_NUISANCES", "OUTPUT_FILES", "DEFAULT_STARTS",
            "DEFAULT_BLUR", "REFINE_BLURS", "REFINE_STAGE_RATIO"]
 
 
@@ -327,7 +327,7 @@ def fit(
     n_jacobians = sum(int(r["sol"].stats["num_jacobians"]) for r in every)
     n_trials = sum(int(r["sol"].stats["num_trials"]) for r in every)
     values = values_of(y)
-    stderr, corr = standard_errors(jac, res, flat_names(y), values, lambda n: PARAMETER_INFO[base_name(n)].positive,
+    stderr, corr = standard_errors(jac, res, flat_names(y), values, is_positive,
                                    method=covariance_method, blocks=problem.num_blocks,
                                    penalty_rows=problem.num_penalty_rows)
     converged = bool(sol.result == optx.RESULTS.successful)
@@ -362,6 +362,8 @@ def fit(
     )
 
 
+#: what the non-sticky comparison fits of the sticky fit's parameters (its nuisances), or holds with them
+NONSTICKY_NUISANCES = ("onset", "muscle_gain", "rise")
 #: LM steps at most for the non-sticky comparison fit (the gain and onset only; measured on the demo it
 #: ran past 8 minutes with 30 steps, chasing the float32 noise floor of the loss).
 NONSTICKY_MAX_STEPS = 10
@@ -588,10 +590,10 @@ def fit_clip(
     # start values of parameters that are not fitted hold them there (a typo is an error, not ignored)
     held = {k: v for k, v in user_start.items() if k not in names}
     if held:
-        unknown = [k for k in held if k not in PARAMETER_INFO or k in ("activation", "glue_profile")]
+        scalars = [k for k in PARAMETER_INFO if k not in ("activation", "glue_profile")]  # the array ones: not by --start
+        unknown = [k for k in held if k not in scalars]
         if unknown:
-            raise FitError(f"--start: unknown parameter(s) {', '.join(unknown)}: choose from "
-                           + ", ".join(k for k in PARAMETER_INFO if k not in ("activation", "glue_profile")))
+            raise FitError(f"--start: unknown parameter(s) {', '.join(unknown)}: choose from {', '.join(scalars)}")
         bad = [k for k, v in held.items() if PARAMETER_INFO[k].positive and not v > 0]
         if bad:
             raise FitError(f"--start: {', '.join(bad)} must be positive")
@@ -642,10 +644,10 @@ def fit_clip(
     nonsticky_curves = None
     if nonsticky:
         ns_scene = fit_scene("nonsticky", mesh, fps=fps, dtype=jdtype, rise=rise, dt_max=dt_max, event=event)
-        nuisance = {k: v for k, v in held.items() if k in ("onset", "muscle_gain", "rise")}
+        nuisance = {k: v for k, v in held.items() if k in NONSTICKY_NUISANCES}
         if nuisance:  # the same held nuisances as the sticky fit
             ns_scene = ns_scene.with_parameters(**{k: jnp.asarray(v, jdtype) for k, v in nuisance.items()})
-        ns_names = tuple(n for n in problem.names if n in ("onset", "muscle_gain", "rise")) or ("muscle_gain",)
+        ns_names = tuple(n for n in problem.names if n in NONSTICKY_NUISANCES) or ("muscle_gain",)
         _say(progress, "comparison: the best non-sticky fit (" + ", ".join(ns_names) + ")")
         ns_start = {n: result.values[n] for n in ns_names if n in result.values}
         ns = fit(make_problem(ns_scene, target, ns_names, origin=origin), ns_start or None,

@@ -10,8 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from jaxlips.io.json_file import jsonable
-
-from jaxlips.lips.parameters import PARAMETER_INFO, base_name
+from jaxlips.lips.parameters import is_positive
 
 from .identifiability import identifiability, identifiability_lines
 from .target import FITTED_METRICS
@@ -132,9 +131,7 @@ class FitResult:
 
     def identifiability(self) -> dict:
         """What the clip did not determine (:func:`fitting.identifiability.identifiability`)."""
-        return identifiability(self.names, self.values, self.stderr, self.correlation,
-                               lambda n: PARAMETER_INFO[base_name(n)].positive if base_name(n) in PARAMETER_INFO else False,
-                               self.jacobian)
+        return identifiability(self.names, self.values, self.stderr, self.correlation, is_positive, self.jacobian)
 
     def write_json(self, path: str | os.PathLike) -> None:
         from jaxlips.io.atomic import atomic_open

@@ -43,7 +43,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxlips.lips.parameters import PARAMETER_INFO, base_name
+from jaxlips.lips.parameters import is_positive
 
 from .covariance import standard_errors
 from .errors import FitError
@@ -103,15 +103,14 @@ def with_systematic(result: FitResult, problem: FitProblem, shifts: np.ndarray) 
     names = result.names
     if shifts.shape[1] != len(names):
         raise ValueError(f"{shifts.shape[1]} shifts per render for {len(names)} fitted values")
-    positive = lambda n: PARAMETER_INFO[base_name(n)].positive  # noqa: E731
     sys_cov = systematic_covariance(shifts)
     method = result.stderr_method.removesuffix(RENDER_SUFFIX)  # the residuals' part (once, if called again)
-    stderr, corr = standard_errors(result.jacobian, result.residuals, names, result.values, positive,
+    stderr, corr = standard_errors(result.jacobian, result.residuals, names, result.values, is_positive,
                                    method=method, blocks=problem.num_blocks,
                                    penalty_rows=problem.num_penalty_rows, systematic=sys_cov)
     sys_se = np.sqrt(np.diag(sys_cov))
     extra = dict(result.extra)
-    extra["stderr_systematic"] = {n: float(result.values[n] * sys_se[i] if positive(n) else sys_se[i])
+    extra["stderr_systematic"] = {n: float(result.values[n] * sys_se[i] if is_positive(n) else sys_se[i])
                                   for i, n in enumerate(names)}
     extra["systematic_renders"] = int(shifts.shape[0])
     extra["systematic_shifts"] = shifts.tolist()  # (K, P): log values for the positive parameters

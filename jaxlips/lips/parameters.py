@@ -19,7 +19,7 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import ArrayLike
 
-__all__ = ["LipParameters", "ParameterInfo", "parameter", "apply_parameters", "scene_parameters", "flat_names",
+__all__ = ["LipParameters", "ParameterInfo", "parameter", "apply_parameters", "scene_parameters", "flat_names", "is_positive",
            "base_name", "PARAMETER_INFO"]
 
 
@@ -160,3 +160,8 @@ def flat_names(params: LipParameters) -> tuple[str, ...]:
 def base_name(flat: str) -> str:
     """``"activation[3]"`` -> ``"activation"``; a scalar's name as it is."""
     return flat.split("[", 1)[0]
+
+
+def is_positive(flat: str) -> bool:
+    """Whether the parameter of a flat name (``"activation[3]"`` too) is positive, so fitted as its logarithm."""
+    return PARAMETER_INFO[base_name(flat)].positive
