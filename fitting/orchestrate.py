@@ -41,7 +41,7 @@ from .errors import FitError
 from .jacobian import residuals_and_jacobian
 from .problem import FitProblem, residuals, simulated_curves, start_values, unknowns, values_of
 from .result import FitResult
-from .search import realigned_candidates, search_candidates
+from .search import realigned_candidates, search_candidates, valley_scan, valley_search, valley_slope
 from .solver import LevenbergMarquardt, final_residuals_and_jacobian, least_squares, solve_message, termination_norm
 
 __all__ = ["fit", "fit_clip", "write_outputs", "is_complete", "NONSTICKY_MAX_STEPS", "NONSTICKY_NUISANCES", "OUTPUT_FILES", "DEFAULT_STARTS",
@@ -148,6 +148,8 @@ FINE_STAGE_RATIO = 10.0
 #: the truth (glue +21 %, evaporation +112 %, against +3 % / +34 % from the best end). A run of those
 #: stages is given up once its loss is above this factor times an end before it after a rejected step.
 REFINE_STAGE_RATIO = 1.5
+#: σ (frames) of the curves the valley search of ``fit(polish=True)`` compares (and its slope's stencil).
+POLISH_BLUR = 1.0
 
 
 class _History:
@@ -175,6 +177,7 @@ def fit(
     refine: tuple[float, ...] = (),
     covariance_method: str = DEFAULT_METHOD,
     realign: Callable[[dict[str, float]], dict[str, float]] | None = None,
+    polish: bool = False,
 ) -> FitResult:
     """Fit ``problem.names`` by Levenberg–Marquardt; ``start`` (natural values by name) defaults to
     the scene's values (:func:`~fitting.problem.start_values`).
@@ -227,6 +230,19 @@ def fit(
     the grid's lost (0.06, 120) (+8.3 %), and all six as LM starts lost (0.12, 90): an end is refined
     only within :data:`REFINE_STAGE_RATIO` of the best coarse end, and the coarse loss does not rank
     the ends as the fine one does.
+
+    ``polish``: after the last stage, two moves in the plane of the two saliva parameters' logs, the
+    nuisances held, each followed by LM on the curves as measured from its point when that point's
+    loss is below the end's (its end then replaces the fit's): a pattern search
+    (:func:`~fitting.search.valley_search`) from the end on the curves smoothed over
+    :data:`POLISH_BLUR` frames, then a scan along the valley's direction at the end
+    (:func:`~fitting.search.valley_slope` on the smoothed curves, :func:`~fitting.search.valley_scan`
+    on the curves as measured). Why: on one opening of an event-law video the loss has a narrow valley
+    along which glue and evaporation trade (d log g / d log φ ≈ 0.26–0.5 along it, ~0.01 wide in log
+    glue), with a bumpy floor where LM stops: the loss at the truth is lower than at the end on every
+    such miss, and the end's linearisation does not see the valley (its covariance's long axis:
+    0.18–0.69). Curves smoothed over one frame make the valley wider and its floor smoother, which the
+    search needs; the scan does not stop at a bump. Measured: ``benchmarks/preset_recovery.py``.
 
     ``covariance_method``: how the standard errors are estimated (:mod:`fitting.covariance`; default
     the autocorrelation-robust sandwich, ``"gauss-newton"`` the plain s² (JᵀJ)⁻¹).
@@ -319,10 +335,14 @@ def fit(
                 if progress is True and len(kept) < len(fine_runs):
                     print(f"  ({len(fine_runs) - len(kept)} end(s) above {REFINE_STAGE_RATIO:g}x the best of this stage: "
                           "not refined further)", file=sys.stderr, flush=True)
-    wall = time.perf_counter() - t0
     best = min(fine_runs or coarse_runs, key=lambda r: r["loss"])
+    polished, n_polish, rounds = [], 0, []
+    if polish:  # the valley's search and scan: see the docstring
+        best, polished, n_polish, rounds = _polish(problem, best, solver, max_steps, progress, history_of, on_step,
+                                                   offset=1000 * (len(stages) + 2))
+    wall = time.perf_counter() - t0
     sol, y, res, jac, history = best["sol"], best["y"], best["res"], best["jac"], best["history"]
-    every = coarse_runs + refined + fine_runs
+    every = coarse_runs + refined + fine_runs + polished
     iterations = sum(int(r["sol"].stats["num_steps"]) for r in every)
     n_jacobians = sum(int(r["sol"].stats["num_jacobians"]) for r in every)
     n_trials = sum(int(r["sol"].stats["num_trials"]) for r in every)
@@ -340,7 +360,7 @@ def fit(
         converged=converged,
         message=solve_message(sol),
         iterations=iterations,
-        n_residual_evals=1 + n_search + n_trials,  # the start, the search's points, LM's trials without Jacobian
+        n_residual_evals=1 + n_search + n_polish + n_trials,  # the start, the search's points, LM's trials without Jacobian
         n_jacobian_evals=n_jacobians,  # LM steps that linearised (with the residuals: forward mode)
         wall_time=wall,
         loss=0.5 * float(np.sum(res**2)),
@@ -358,8 +378,55 @@ def fit(
                                             and not r["sol"].stats["abandoned"],
                                "abandoned": bool(r["sol"].stats["abandoned"])} for r in coarse_runs]}
                if len(coarse_runs) > 1 else {})
-        | ({"coarse_stage_blur_frames": float(blur)} if coarse is not problem else {}),
+        | ({"coarse_stage_blur_frames": float(blur)} if coarse is not problem else {})
+        | ({"polish": rounds} if rounds else {}),
     )
+
+
+def _polish(problem, best, solver, max_steps, progress, history_of, on_step, offset):
+    """``fit(polish=True)``: from the end ``best`` (a run of :func:`_lm_runs`), the valley search on
+    the curves smoothed over :data:`POLISH_BLUR` frames, then the scan along the valley on the curves as
+    measured, each followed by LM from its point when that is lower than the end. Returns (the best
+    run, the LM runs, the number of simulations, a record per step)."""
+    say = progress is True
+    smoothed = dataclasses.replace(problem, blur=jnp.asarray(POLISH_BLUR, problem.scene.dtype))
+    runs, n_sims, record = [], 0, []
+
+    def loss_on(p, y):
+        return 0.5 * float(np.sum(np.asarray(residuals(y, p), np.float64) ** 2))
+
+    def descend(y_low, low, what):
+        nonlocal best
+        _say(say, f"  {what}: loss {best['loss']:.6e} -> {low:.6e}: Levenberg-Marquardt from there")
+        run = _lm_runs(problem, [(y_low, low)], solver, max_steps, 0, progress, history_of, on_step, label="its loss")[0]
+        run["history"] = best["history"] + [{**h, "iteration": h["iteration"] + offset + 1000 * len(runs)}
+                                            for h in run["history"]]
+        run["index"] = best["index"]
+        runs.append(run)
+        best = run
+
+    at_end = loss_on(smoothed, best["y"])
+    y_low, low, n = valley_search(smoothed, best["y"], at_end, progress=(
+        (lambda k, v: print(f"  valley search: {k} simulations, loss {v:.6e}", file=sys.stderr, flush=True)) if say else None))
+    n_sims += n + 1
+    found = loss_on(problem, y_low) if low < at_end else None
+    n_sims += found is not None
+    record.append({"step": "search", "smoothed_frames": POLISH_BLUR, "simulations": n + 1, "end_loss": best["loss"],
+                   "found_loss": found})
+    if found is not None and found < best["loss"]:
+        descend(y_low, found, f"valley search (curves smoothed over {POLISH_BLUR:g} frame, {n} simulations)")
+    else:
+        _say(say, f"  valley search: nothing lower around the end ({n} simulations)")
+    slope, n = valley_slope(smoothed, best["y"])
+    y_low, low, m = valley_scan(problem, best["y"], best["loss"], slope)
+    n_sims += n + m
+    record.append({"step": "scan", "slope": slope, "simulations": n + m, "end_loss": best["loss"],
+                   "found_loss": low if low < best["loss"] else None})
+    if low < best["loss"]:
+        descend(y_low, low, f"valley scan (d log g / d log evaporation {slope:.3g}, {m} points)")
+    else:
+        _say(say, f"  valley scan (d log g / d log evaporation {slope:.3g}): nothing lower in {m} points")
+    return best, runs, n_sims, record
 
 
 #: what the non-sticky comparison fits of the sticky fit's parameters (its nuisances), or holds with them
@@ -622,7 +689,7 @@ def fit_clip(
             return {**values, "onset": onset}
     result = fit(problem, start, max_steps=max_steps, search=search, progress=progress,
                  covariance_method=stderr_method, starts=starts, refine=REFINE_BLURS if event else (),
-                 realign=realign, **tol)
+                 realign=realign, polish=event and search, **tol)
     if systematic and measure is not None and not glue_profile:
         from .systematic import PHASES, add_systematic
 

@@ -12,7 +12,10 @@ from jaxlips.lips.parameters import PARAMETER_INFO
 from .errors import FitError
 from .problem import FitProblem, residuals, unknowns, values_of
 
-__all__ = ["search_start", "search_candidates", "realigned_candidates", "batched_by_default", "SEARCH_LEVELS", "SEARCHED", "DISTINCT"]
+__all__ = ["search_start", "search_candidates", "realigned_candidates", "valley_search", "batched_by_default",
+           "SEARCH_LEVELS", "SEARCHED", "DISTINCT", "VALLEY_SCALES", "VALLEY_RADII", "VALLEY_DIRECTIONS",
+           "VALLEY_MARGIN", "VALLEY_MAX_SIMULATIONS", "VALLEY_REACH",
+           "valley_slope", "valley_scan", "VALLEY_STENCIL", "VALLEY_SCAN_ALONG", "VALLEY_SCAN_ACROSS"]
 
 #: Factors tried for each searched parameter before Levenberg–Marquardt: a coarse log grid around the
 #: start (0.45x to 2.2x, steps of ~1.5x), then a finer one around the coarse grid's best point (steps of
@@ -26,6 +29,29 @@ SEARCHED = ("glue_strength", "evaporation_rate")
 DISTINCT = 0.3
 
 
+#: :func:`valley_search`'s unit step in log value per parameter (2 % in glue, 5 % in evaporation: on
+#: one opening the evaporation rate is the less determined of the two, see
+#: :func:`fitting.orchestrate.fit`'s ``polish``).
+VALLEY_SCALES = {"glue_strength": 0.02, "evaporation_rate": 0.05}
+#: Its poll radii (units of :data:`VALLEY_SCALES`): 1 first; when a poll finds nothing lower, 3, then 0.5.
+VALLEY_RADII = (1.0, 3.0, 0.5)
+#: Points per poll, evenly around the circle.
+VALLEY_DIRECTIONS = 12
+#: A move must lower the loss by this share.
+VALLEY_MARGIN = 1e-3
+#: Simulations at most.
+VALLEY_MAX_SIMULATIONS = 150
+#: :func:`valley_slope`'s stencil steps (log glue, log evaporation).
+VALLEY_STENCIL = (0.03, 0.075)
+#: :func:`valley_scan`'s steps along the valley (log evaporation, each with both signs) and across it
+#: (log glue): the valley is ~0.01 wide in log glue, its floor bumpy.
+VALLEY_SCAN_ALONG = tuple(0.025 * k for k in range(1, 13))
+VALLEY_SCAN_ACROSS = (-0.01, 0.0, 0.01)
+#: How far it may go from its start, in log value per parameter (a factor 1.5; the misses it is for
+#: lay within 0.3 of the truth in log evaporation, 0.07 in log glue).
+VALLEY_REACH = 0.4
+
+
 def batched_by_default() -> bool:
     """Whether the start search runs its grid points as one ``vmap`` batch: on an accelerator (GPU,
     TPU), where a batch of simulations of one mesh costs little more than one; on CPU they run in turn
@@ -36,6 +62,17 @@ def batched_by_default() -> bool:
 @jax.jit
 def _batched_residuals(points, problem):
     return jax.vmap(lambda p: residuals(p, problem))(points)
+
+
+def _loss(problem: FitProblem, y) -> float:
+    """0.5 Σ r² at ``y`` in float64; inf where a residual is not finite."""
+    r = np.asarray(residuals(y, problem), dtype=np.float64)
+    return 0.5 * float(np.sum(r**2)) if np.all(np.isfinite(r)) else np.inf
+
+
+def _shifted(problem: FitProblem, base: dict, shifts: dict, dtype):
+    """The unknowns of ``base`` (natural values) with each parameter of ``shifts`` times exp(shift)."""
+    return unknowns(problem, {**base, **{n: base[n] * float(np.exp(d)) for n, d in shifts.items()}}, dtype)
 
 
 def search_start(problem: FitProblem, y0, levels=SEARCH_LEVELS, searched=SEARCHED, *, progress=None,
@@ -133,11 +170,112 @@ def realigned_candidates(problem: FitProblem, candidates, realign, *, on_each=No
             moved = unknowns(problem, realign(values_of(y)), jax.tree_util.tree_leaves(y)[0].dtype)
         except FitError:
             continue
-        r = np.asarray(residuals(moved, problem), np.float64)
+        new = _loss(problem, moved)
         n += 2
-        new = 0.5 * float(np.sum(r**2)) if np.all(np.isfinite(r)) else np.inf
         if on_each is not None:
             on_each(values_of(moved), loss, new)
         if np.isfinite(new):
             out.append((moved, new))
     return sorted(out, key=lambda e: e[1]), n
+
+
+def valley_search(problem: FitProblem, y, loss: float, scales=None, *, radii=VALLEY_RADII,
+                  directions: int = VALLEY_DIRECTIONS, max_simulations: int = VALLEY_MAX_SIMULATIONS,
+                  reach: float = VALLEY_REACH, progress=None):
+    """A pattern search in the plane of the saliva parameters' logs from ``y`` (an end of LM, loss
+    ``loss``), the other unknowns held: poll ``directions`` points on a circle of radius ρ (in units
+    of ``scales``, name → log step, default :data:`VALLEY_SCALES`), move to the lowest if it is
+    lower, and go on along that direction, doubling the step while the loss falls; then poll again
+    from there. ρ is ``radii[0]``; when a poll finds nothing lower the next radius is tried, and a move
+    goes back to the first. The search ends when no radius finds a lower point, or after
+    ``max_simulations``. It stays within ``reach`` (log) of ``y`` in each parameter: on a clip that
+    does not determine the two (one opening of a real mouth) the valley runs on without end.
+    Why: see :func:`fitting.orchestrate.fit`'s ``polish``. ``progress(n_simulations, loss)`` after each
+    move. Returns (unknowns, loss, number of simulations)."""
+    scales = VALLEY_SCALES if scales is None else scales
+    names = [n for n in problem.names if n in scales and PARAMETER_INFO[n].positive]
+    if len(names) != 2:
+        return y, loss, 0
+    dtype = jax.tree_util.tree_leaves(y)[0].dtype
+    base = values_of(y)
+    step = np.asarray([scales[n] for n in names], np.float64)
+    angles = 2 * np.pi * np.arange(directions) / directions
+    ring = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    n_sims = 0
+
+    def at(u):
+        return _shifted(problem, base, {n: step[k] * u[k] for k, n in enumerate(names)}, dtype)
+
+    def loss_at(u):
+        nonlocal n_sims
+        if np.any(np.abs(step * u) > reach):  # beyond its reach: not run
+            return np.inf
+        n_sims += 1
+        return _loss(problem, at(u))
+
+    u, best = np.zeros(2), float(loss)
+    k = 0  # index into radii
+    while k < len(radii) and n_sims + directions <= max_simulations:
+        rho = radii[k]
+        polled = [(loss_at(u + rho * d), d) for d in ring]
+        value, d = min(polled, key=lambda e: e[0])
+        if not value < best * (1 - VALLEY_MARGIN):
+            k += 1
+            continue
+        u, best, k = u + rho * d, value, 0
+        h = 2 * rho
+        while n_sims < max_simulations:  # along the direction that worked, doubling
+            trial = loss_at(u + h * d)
+            if not trial < best * (1 - VALLEY_MARGIN):
+                break
+            u, best, h = u + h * d, trial, 2 * h
+        if progress is not None:
+            progress(n_sims, best)
+    return (at(u) if np.any(u != 0) else y), best, n_sims
+
+
+def valley_slope(problem: FitProblem, y, steps=VALLEY_STENCIL):
+    """The direction of the loss's valley in the plane of the saliva parameters' logs at ``y``: a
+    quadratic fitted to the loss on a 3×3 stencil of ``steps`` (log glue, log evaporation) around
+    ``y``, the other unknowns held; its flattest direction as d log g / d log φ (the eigenvector of
+    the smaller eigenvalue of its Hessian). Returns (slope, number of simulations)."""
+    names = ("glue_strength", "evaporation_rate")
+    if not all(n in problem.names for n in names):
+        return 0.0, 0
+    dtype = jax.tree_util.tree_leaves(y)[0].dtype
+    base = values_of(y)
+    rows, values = [], []
+    for a in (-1, 0, 1):
+        for b in (-1, 0, 1):
+            x, z = a * steps[0], b * steps[1]
+            rows.append([1.0, x, z, x * x, x * z, z * z])
+            values.append(_loss(problem, _shifted(problem, base, {names[0]: x, names[1]: z}, dtype)))
+    ok = np.isfinite(values)
+    c = np.linalg.lstsq(np.asarray(rows)[ok], np.asarray(values)[ok], rcond=None)[0]
+    _, vectors = np.linalg.eigh(np.array([[2 * c[3], c[4]], [c[4], 2 * c[5]]]))
+    flat = vectors[:, 0]
+    return (float(flat[0] / flat[1]) if abs(flat[1]) > 1e-12 else np.inf), 9
+
+
+def valley_scan(problem: FitProblem, y, loss: float, slope: float, *, along=VALLEY_SCAN_ALONG,
+                across=VALLEY_SCAN_ACROSS, progress=None):
+    """The lowest of the points along the line through ``y`` of slope d log g / d log φ = ``slope``
+    (:func:`valley_slope`): log evaporation moved by each of ``along`` (both signs), log glue by
+    ``slope`` times that plus each of ``across``, the other unknowns held. Unlike a descent it does
+    not stop at a bump of the valley's floor. ``progress(i, n, loss)`` after each point. Returns
+    (unknowns, loss, number of simulations): ``y`` and ``loss`` when no point is lower."""
+    names = ("glue_strength", "evaporation_rate")
+    if not all(n in problem.names for n in names) or not np.isfinite(slope):
+        return y, loss, 0
+    dtype = jax.tree_util.tree_leaves(y)[0].dtype
+    base = values_of(y)
+    offsets = [(slope * d + c, d) for d in sorted({*along, *(-a for a in along)}) for c in across]
+    best, low = y, float(loss)
+    for k, (dg, dp) in enumerate(offsets):
+        moved = _shifted(problem, base, {names[0]: dg, names[1]: dp}, dtype)
+        value = _loss(problem, moved)
+        if progress is not None:
+            progress(k + 1, len(offsets), value)
+        if value < low:
+            best, low = moved, value
+    return best, low, len(offsets)
