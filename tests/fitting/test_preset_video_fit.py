@@ -6,7 +6,7 @@ switch with its break instants' derivatives (:func:`jaxlips.lips.saliva.event_da
 ramp's duration ``rise`` as a nuisance from the presets' 0.25 s, and its window runs to the end of an
 opening that does not close (``fitting.window.MAX_DURATION``), where the corner columns break late as
 the evaporation lowers their threshold, LM refines through curves smoothed over 1 and 0.5 frames
-(``fitting.orchestrate.REFINE_BLURS``), and the measurement model takes the inner-lip method's own
+(``fitting.orchestrate.REFINE_BLURS``) and polishes the end (``fit(polish=True)``), and the measurement model takes the inner-lip method's own
 insets (``fitting.measurement.LIPS_INSET_PX``). Measured before these (0.1, 60): glue +31 %,
 evaporation 231 /s (5.7 SE off); with all but the last, (0.06, 120) came back +20 % / +34 %.
 
@@ -30,7 +30,7 @@ def _jaxlips(*args: str) -> None:
 
 def test_a_single_preset_video_is_fitted_with_the_default_options(tmp_path):
     """Weak glue drying fast (0.06, 120 /s; the defaults are 0.08, 0): open across the mouth within 10
-    frames. Measured: 0.0617 ± 0.0020 (+2.9 %, z +0.85), 120.4 ± 1.5 /s (+0.4 %, z +0.29)."""
+    frames. Measured (with the polish): 0.0613 ± 0.0022 (+2.2 %, z +0.6), 119.2 ± 4.1 /s (−0.7 %, z −0.2)."""
     truth = {"glue_strength": 0.06, "evaporation_rate": 120.0}
     video = tmp_path / "v.mp4"
     _jaxlips("simulate", "single", "--resolution", "coarse", "--glue-strength", str(truth["glue_strength"]),
