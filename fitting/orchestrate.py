@@ -45,7 +45,7 @@ from .search import realigned_candidates, search_candidates, valley_scan, valley
 from .solver import LevenbergMarquardt, final_residuals_and_jacobian, least_squares, solve_message, termination_norm
 
 __all__ = ["fit", "fit_clip", "write_outputs", "is_complete", "NONSTICKY_MAX_STEPS", "NONSTICKY_NUISANCES", "OUTPUT_FILES", "DEFAULT_STARTS",
-           "DEFAULT_BLUR", "REFINE_BLURS", "REFINE_STAGE_RATIO"]
+           "DEFAULT_BLUR", "REFINE_BLURS", "REFINE_STAGE_RATIO", "POLISH_BLUR", "POLISH_UNDETERMINED"]
 
 
 #: LM runs of a fit with a start search (from the search's best distinct points, see :func:`fit`)
@@ -150,6 +150,13 @@ FINE_STAGE_RATIO = 10.0
 REFINE_STAGE_RATIO = 1.5
 #: σ (frames) of the curves the valley search of ``fit(polish=True)`` compares (and its slope's stencil).
 POLISH_BLUR = 1.0
+#: ``fit(polish=True)`` leaves the end as it is when the standard error of the glue strength or the
+#: evaporation rate there is beyond this many times its value: the clip does not bound the valley the
+#: polish moves in, so a lower point along it says no more than the end (the README's TaL window: ~140x
+#: and ~180x, where the polish lowered the loss by 0.2 % in 131 simulations and two LM runs). Ten times
+#: :data:`fitting.identifiability.UNDETERMINED_RELATIVE`: weakly determined clips are polished (a
+#: (0.11, 30 /s) preset video ended at an evaporation error of 1.6x its value, its loss 0.32 -> 0.05).
+POLISH_UNDETERMINED = 10.0
 
 
 class _History:
@@ -339,7 +346,7 @@ def fit(
     polished, n_polish, rounds = [], 0, []
     if polish:  # the valley's search and scan: see the docstring
         best, polished, n_polish, rounds = _polish(problem, best, solver, max_steps, progress, history_of, on_step,
-                                                   offset=1000 * (len(stages) + 2))
+                                                   offset=1000 * (len(stages) + 2), covariance_method=covariance_method)
     wall = time.perf_counter() - t0
     sol, y, res, jac, history = best["sol"], best["y"], best["res"], best["jac"], best["history"]
     every = coarse_runs + refined + fine_runs + polished
@@ -383,12 +390,24 @@ def fit(
     )
 
 
-def _polish(problem, best, solver, max_steps, progress, history_of, on_step, offset):
+def _polish(problem, best, solver, max_steps, progress, history_of, on_step, offset, covariance_method):
     """``fit(polish=True)``: from the end ``best`` (a run of :func:`_lm_runs`), the valley search on
     the curves smoothed over :data:`POLISH_BLUR` frames, then the scan along the valley on the curves as
-    measured, each followed by LM from its point when that is lower than the end. Returns (the best
-    run, the LM runs, the number of simulations, a record per step)."""
+    measured, each followed by LM from its point when that is lower than the end; neither where the
+    end's standard errors do not bound the two (:data:`POLISH_UNDETERMINED`). Returns (the best run,
+    the LM runs, the number of simulations, a record per step)."""
     say = progress is True
+    values = values_of(best["y"])
+    stderr, _ = standard_errors(best["jac"], best["res"], flat_names(best["y"]), values, is_positive,
+                                method=covariance_method, blocks=problem.num_blocks,
+                                penalty_rows=problem.num_penalty_rows)
+    loose = [n for n in ("glue_strength", "evaporation_rate")
+             if n in values and not stderr[n] <= POLISH_UNDETERMINED * abs(values[n])]
+    if loose:
+        why = (f"{', '.join(loose)} not bounded at the end (standard error beyond {POLISH_UNDETERMINED:g}x the "
+               "value): no polish")
+        _say(say, f"  {why}")
+        return best, [], 0, [{"step": "skipped", "why": why}]
     smoothed = dataclasses.replace(problem, blur=jnp.asarray(POLISH_BLUR, problem.scene.dtype))
     runs, n_sims, record = [], 0, []
 

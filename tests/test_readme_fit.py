@@ -3,6 +3,8 @@
 Its own module, as the suite hands whole modules to its workers: it is one of the long ones, a full
 fit with the systematic term, the non-sticky comparison and the fitted video (``LONG_MODULES`` in
 conftest). The one change to the printed command is the video: ``my_mouth.mp4`` becomes the TaL clip.
+It runs as a user runs it, in a process of its own (float32 without this suite's 64-bit mode, under
+which LM's arithmetic differs: in-process it ended at glue 0.043, loss 4.20, against 0.145, 3.18).
 """
 
 from __future__ import annotations
@@ -11,6 +13,8 @@ import json
 import math
 import re
 import shlex
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -28,14 +32,14 @@ def _fit_example() -> str:
 
 
 @pytest.mark.slow
-def test_the_readme_fit_example_runs_on_the_tal_clip(shared, monkeypatch, tmp_path, capsys):
-    from jaxlips.cli import main
-
+def test_the_readme_fit_example_runs_on_the_tal_clip(shared, tmp_path):
     clip = shared(*CLIP)
     args = shlex.split(_fit_example())[1:]
     args[args.index("my_mouth.mp4")] = str(clip)
-    monkeypatch.chdir(tmp_path)
-    assert main(args) == 0, capsys.readouterr().err[-3000:]
+    done = subprocess.run([sys.executable, "-m", "jaxlips.cli", *args], cwd=tmp_path, capture_output=True, text=True,
+                          timeout=1200)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert "not determined by this clip" in done.stdout  # the summary says what one opening cannot fix
     out = tmp_path / args[args.index("--out") + 1]
     for f in ("params.json", "curves.csv", "fit.png", "fitted.mp4"):
         assert (out / f).stat().st_size > 0, f
@@ -44,6 +48,7 @@ def test_the_readme_fit_example_runs_on_the_tal_clip(shared, monkeypatch, tmp_pa
     for n in ("glue_strength", "evaporation_rate", "onset", "muscle_gain"):
         assert math.isfinite(p[n]), (n, p[n])
         assert p[n + "_stderr"] is not None and math.isfinite(p[n + "_stderr"]) and p[n + "_stderr"] > 0, n
+    assert [r["step"] for r in p["polish"]] == ["skipped"]  # errors beyond 10x the values: nothing to polish
     assert p["window"] == pytest.approx([1.2, 0.8])  # (start, duration): --from 1.2 --duration 0.8
     header = (out / "curves.csv").read_text().splitlines()[0]
     assert {"t", "target_area", "fitted_area", "nonsticky_area"} <= set(header.split(","))

@@ -208,3 +208,9 @@ def test_the_fit_s_polish_takes_levenberg_marquardt_from_what_the_valley_search_
     assert record[0]["step"] == "search" and record[0]["found_loss"] == pytest.approx(at_truth, rel=1e-6)
     assert record[1]["step"] == "scan" and record[1]["found_loss"] is None
     assert polished.n_residual_evals >= plain.n_residual_evals + len(record) // 2 * (7 + 1 + 9 + 72)
+    # an end whose standard errors do not bound the two (here: any error beyond 1e-9 of the value) is left as it is
+    calls.clear()
+    monkeypatch.setattr(orch, "POLISH_UNDETERMINED", 1e-9)
+    left = fitting.fit(problem, start, max_steps=2, search=False, progress=False, polish=True)
+    assert not calls and left.extra["polish"][0]["step"] == "skipped"
+    assert left.values == plain.values and left.n_residual_evals == plain.n_residual_evals
