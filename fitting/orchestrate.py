@@ -41,7 +41,7 @@ from .errors import FitError
 from .jacobian import residuals_and_jacobian
 from .problem import FitProblem, residuals, simulated_curves, start_values, unknowns, values_of
 from .result import FitResult
-from .search import realigned_candidates, search_candidates, valley_scan, valley_search, valley_slope
+from .search import realigned_candidates, search_candidates, valley_search
 from .solver import LevenbergMarquardt, final_residuals_and_jacobian, least_squares, solve_message, termination_norm
 
 __all__ = ["fit", "fit_clip", "write_outputs", "is_complete", "NONSTICKY_MAX_STEPS", "NONSTICKY_NUISANCES", "OUTPUT_FILES", "DEFAULT_STARTS",
@@ -238,18 +238,19 @@ def fit(
     only within :data:`REFINE_STAGE_RATIO` of the best coarse end, and the coarse loss does not rank
     the ends as the fine one does.
 
-    ``polish``: after the last stage, two moves in the plane of the two saliva parameters' logs, the
-    nuisances held, each followed by LM on the curves as measured from its point when that point's
-    loss is below the end's (its end then replaces the fit's): a pattern search
-    (:func:`~fitting.search.valley_search`) from the end on the curves smoothed over
-    :data:`POLISH_BLUR` frames, then a scan along the valley's direction at the end
-    (:func:`~fitting.search.valley_slope` on the smoothed curves, :func:`~fitting.search.valley_scan`
-    on the curves as measured). Why: on one opening of an event-law video the loss has a narrow valley
-    along which glue and evaporation trade (d log g / d log φ ≈ 0.26–0.5 along it, ~0.01 wide in log
-    glue), with a bumpy floor where LM stops: the loss at the truth is lower than at the end on every
-    such miss, and the end's linearisation does not see the valley (its covariance's long axis:
-    0.18–0.69). Curves smoothed over one frame make the valley wider and its floor smoother, which the
-    search needs; the scan does not stop at a bump. Measured: ``benchmarks/preset_recovery.py``.
+    ``polish``: after the last stage, a pattern search in the plane of the two saliva parameters'
+    logs (:func:`~fitting.search.valley_search`, the nuisances held) from the end on the curves
+    smoothed over :data:`POLISH_BLUR` frames; when the point it finds has a lower loss on the curves
+    as measured, LM runs from it there, and its end replaces the fit's. Not where the end's standard
+    errors do not bound the two (:data:`POLISH_UNDETERMINED`). Why: on one opening of an event-law
+    video the loss has a narrow valley along which glue and evaporation trade (d log g / d log φ ≈
+    0.26–0.5 along it, ~0.01 wide in log glue), with a bumpy floor where LM stops: the loss at the
+    truth is lower than at the end on every such miss, and the end's linearisation does not see the
+    valley (its covariance's long axis: 0.18–0.69). Curves smoothed over one frame make the valley
+    wider and its floor smoother; the same search on the curves as measured found (0.14, 40 /s) but
+    not (0.1, 60): its polls fall on the valley's walls. Measured: ``benchmarks/preset_recovery.py``
+    (with it, five of six pairs within 5 % where two were; a scan along the valley's direction after
+    it was tried there and not kept: it lowered the loss of three misses, not their errors).
 
     ``covariance_method``: how the standard errors are estimated (:mod:`fitting.covariance`; default
     the autocorrelation-robust sandwich, ``"gauss-newton"`` the plain s² (JᵀJ)⁻¹).
@@ -344,7 +345,7 @@ def fit(
                           "not refined further)", file=sys.stderr, flush=True)
     best = min(fine_runs or coarse_runs, key=lambda r: r["loss"])
     polished, n_polish, rounds = [], 0, []
-    if polish:  # the valley's search and scan: see the docstring
+    if polish:  # the valley search: see the docstring
         best, polished, n_polish, rounds = _polish(problem, best, solver, max_steps, progress, history_of, on_step,
                                                    offset=1000 * (len(stages) + 2), covariance_method=covariance_method)
     wall = time.perf_counter() - t0
@@ -392,10 +393,10 @@ def fit(
 
 def _polish(problem, best, solver, max_steps, progress, history_of, on_step, offset, covariance_method):
     """``fit(polish=True)``: from the end ``best`` (a run of :func:`_lm_runs`), the valley search on
-    the curves smoothed over :data:`POLISH_BLUR` frames, then the scan along the valley on the curves as
-    measured, each followed by LM from its point when that is lower than the end; neither where the
-    end's standard errors do not bound the two (:data:`POLISH_UNDETERMINED`). Returns (the best run,
-    the LM runs, the number of simulations, a record per step)."""
+    the curves smoothed over :data:`POLISH_BLUR` frames, then LM on the curves as measured from its
+    point when that is lower there than the end; nothing where the end's standard errors do not bound
+    the two (:data:`POLISH_UNDETERMINED`). Returns (the best run, the LM runs, the number of
+    simulations, a record of the step)."""
     say = progress is True
     values = values_of(best["y"])
     stderr, _ = standard_errors(best["jac"], best["res"], flat_names(best["y"]), values, is_positive,
@@ -409,43 +410,26 @@ def _polish(problem, best, solver, max_steps, progress, history_of, on_step, off
         _say(say, f"  {why}")
         return best, [], 0, [{"step": "skipped", "why": why}]
     smoothed = dataclasses.replace(problem, blur=jnp.asarray(POLISH_BLUR, problem.scene.dtype))
-    runs, n_sims, record = [], 0, []
 
     def loss_on(p, y):
         return 0.5 * float(np.sum(np.asarray(residuals(y, p), np.float64) ** 2))
 
-    def descend(y_low, low, what):
-        nonlocal best
-        _say(say, f"  {what}: loss {best['loss']:.6e} -> {low:.6e}: Levenberg-Marquardt from there")
-        run = _lm_runs(problem, [(y_low, low)], solver, max_steps, 0, progress, history_of, on_step, label="its loss")[0]
-        run["history"] = best["history"] + [{**h, "iteration": h["iteration"] + offset + 1000 * len(runs)}
-                                            for h in run["history"]]
-        run["index"] = best["index"]
-        runs.append(run)
-        best = run
-
     at_end = loss_on(smoothed, best["y"])
     y_low, low, n = valley_search(smoothed, best["y"], at_end, progress=(
         (lambda k, v: print(f"  valley search: {k} simulations, loss {v:.6e}", file=sys.stderr, flush=True)) if say else None))
-    n_sims += n + 1
     found = loss_on(problem, y_low) if low < at_end else None
-    n_sims += found is not None
-    record.append({"step": "search", "smoothed_frames": POLISH_BLUR, "simulations": n + 1, "end_loss": best["loss"],
-                   "found_loss": found})
-    if found is not None and found < best["loss"]:
-        descend(y_low, found, f"valley search (curves smoothed over {POLISH_BLUR:g} frame, {n} simulations)")
-    else:
+    n_sims = n + 1 + (found is not None)
+    record = [{"step": "search", "smoothed_frames": POLISH_BLUR, "simulations": n_sims, "end_loss": best["loss"],
+               "found_loss": found}]
+    if found is None or not found < best["loss"]:
         _say(say, f"  valley search: nothing lower around the end ({n} simulations)")
-    slope, n = valley_slope(smoothed, best["y"])
-    y_low, low, m = valley_scan(problem, best["y"], best["loss"], slope)
-    n_sims += n + m
-    record.append({"step": "scan", "slope": slope, "simulations": n + m, "end_loss": best["loss"],
-                   "found_loss": low if low < best["loss"] else None})
-    if low < best["loss"]:
-        descend(y_low, low, f"valley scan (d log g / d log evaporation {slope:.3g}, {m} points)")
-    else:
-        _say(say, f"  valley scan (d log g / d log evaporation {slope:.3g}): nothing lower in {m} points")
-    return best, runs, n_sims, record
+        return best, [], n_sims, record
+    _say(say, f"  valley search (curves smoothed over {POLISH_BLUR:g} frame, {n} simulations): loss "
+         f"{best['loss']:.6e} -> {found:.6e}: Levenberg-Marquardt from there")
+    run = _lm_runs(problem, [(y_low, found)], solver, max_steps, 0, progress, history_of, on_step, label="its loss")[0]
+    run["history"] = best["history"] + [{**h, "iteration": h["iteration"] + offset} for h in run["history"]]
+    run["index"] = best["index"]
+    return run, [run], n_sims, record
 
 
 #: what the non-sticky comparison fits of the sticky fit's parameters (its nuisances), or holds with them

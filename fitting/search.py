@@ -14,8 +14,7 @@ from .problem import FitProblem, residuals, unknowns, values_of
 
 __all__ = ["search_start", "search_candidates", "realigned_candidates", "valley_search", "batched_by_default",
            "SEARCH_LEVELS", "SEARCHED", "DISTINCT", "VALLEY_SCALES", "VALLEY_RADII", "VALLEY_DIRECTIONS",
-           "VALLEY_MARGIN", "VALLEY_MAX_SIMULATIONS", "VALLEY_REACH",
-           "valley_slope", "valley_scan", "VALLEY_STENCIL", "VALLEY_SCAN_ALONG", "VALLEY_SCAN_ACROSS"]
+           "VALLEY_MARGIN", "VALLEY_MAX_SIMULATIONS", "VALLEY_REACH"]
 
 #: Factors tried for each searched parameter before Levenberg–Marquardt: a coarse log grid around the
 #: start (0.45x to 2.2x, steps of ~1.5x), then a finer one around the coarse grid's best point (steps of
@@ -41,12 +40,6 @@ VALLEY_DIRECTIONS = 12
 VALLEY_MARGIN = 1e-3
 #: Simulations at most.
 VALLEY_MAX_SIMULATIONS = 150
-#: :func:`valley_slope`'s stencil steps (log glue, log evaporation).
-VALLEY_STENCIL = (0.03, 0.075)
-#: :func:`valley_scan`'s steps along the valley (log evaporation, each with both signs) and across it
-#: (log glue): the valley is ~0.01 wide in log glue, its floor bumpy.
-VALLEY_SCAN_ALONG = tuple(0.025 * k for k in range(1, 13))
-VALLEY_SCAN_ACROSS = (-0.01, 0.0, 0.01)
 #: How far it may go from its start, in log value per parameter (a factor 1.5; the misses it is for
 #: lay within 0.3 of the truth in log evaporation, 0.07 in log glue).
 VALLEY_REACH = 0.4
@@ -233,49 +226,3 @@ def valley_search(problem: FitProblem, y, loss: float, scales=None, *, radii=VAL
             progress(n_sims, best)
     return (at(u) if np.any(u != 0) else y), best, n_sims
 
-
-def valley_slope(problem: FitProblem, y, steps=VALLEY_STENCIL):
-    """The direction of the loss's valley in the plane of the saliva parameters' logs at ``y``: a
-    quadratic fitted to the loss on a 3×3 stencil of ``steps`` (log glue, log evaporation) around
-    ``y``, the other unknowns held; its flattest direction as d log g / d log φ (the eigenvector of
-    the smaller eigenvalue of its Hessian). Returns (slope, number of simulations)."""
-    names = ("glue_strength", "evaporation_rate")
-    if not all(n in problem.names for n in names):
-        return 0.0, 0
-    dtype = jax.tree_util.tree_leaves(y)[0].dtype
-    base = values_of(y)
-    rows, values = [], []
-    for a in (-1, 0, 1):
-        for b in (-1, 0, 1):
-            x, z = a * steps[0], b * steps[1]
-            rows.append([1.0, x, z, x * x, x * z, z * z])
-            values.append(_loss(problem, _shifted(problem, base, {names[0]: x, names[1]: z}, dtype)))
-    ok = np.isfinite(values)
-    c = np.linalg.lstsq(np.asarray(rows)[ok], np.asarray(values)[ok], rcond=None)[0]
-    _, vectors = np.linalg.eigh(np.array([[2 * c[3], c[4]], [c[4], 2 * c[5]]]))
-    flat = vectors[:, 0]
-    return (float(flat[0] / flat[1]) if abs(flat[1]) > 1e-12 else np.inf), 9
-
-
-def valley_scan(problem: FitProblem, y, loss: float, slope: float, *, along=VALLEY_SCAN_ALONG,
-                across=VALLEY_SCAN_ACROSS, progress=None):
-    """The lowest of the points along the line through ``y`` of slope d log g / d log φ = ``slope``
-    (:func:`valley_slope`): log evaporation moved by each of ``along`` (both signs), log glue by
-    ``slope`` times that plus each of ``across``, the other unknowns held. Unlike a descent it does
-    not stop at a bump of the valley's floor. ``progress(i, n, loss)`` after each point. Returns
-    (unknowns, loss, number of simulations): ``y`` and ``loss`` when no point is lower."""
-    names = ("glue_strength", "evaporation_rate")
-    if not all(n in problem.names for n in names) or not np.isfinite(slope):
-        return y, loss, 0
-    dtype = jax.tree_util.tree_leaves(y)[0].dtype
-    base = values_of(y)
-    offsets = [(slope * d + c, d) for d in sorted({*along, *(-a for a in along)}) for c in across]
-    best, low = y, float(loss)
-    for k, (dg, dp) in enumerate(offsets):
-        moved = _shifted(problem, base, {names[0]: dg, names[1]: dp}, dtype)
-        value = _loss(problem, moved)
-        if progress is not None:
-            progress(k + 1, len(offsets), value)
-        if value < low:
-            best, low = moved, value
-    return best, low, len(offsets)

@@ -120,65 +120,10 @@ def test_valley_search_stays_within_its_reach(problem):
     assert abs(np.log(got["evaporation_rate"] / 200.0)) <= 0.2 + 1e-6
 
 
-def _valley_residuals(slope, floor=None):
-    """Residuals whose loss is a valley along log g − log 0.08 = slope · (log φ − log 100), steep
-    across it (1e3 per unit² of log glue), with ``floor(z)`` (z = log φ − log 100) along it."""
-    def residuals(y, problem):
-        v = fitting.values_of(y)
-        x, z = np.log(v["glue_strength"] / 0.08), np.log(v["evaporation_rate"] / 100.0)
-        along = 0.1 * z if floor is None else floor(z)
-        return np.asarray([np.sqrt(2e3) * (x - slope * z), np.sqrt(2 * along) if floor else along * np.sqrt(2)])
-    return residuals
-
-
-@pytest.mark.parametrize("slope", [0.45, -0.2, 1.5])
-def test_valley_slope_finds_the_direction_of_an_analytic_valley(problem, monkeypatch, slope):
-    """On a loss that is a quadratic in the two logs (a narrow valley of known direction), the
-    stencil's quadratic is exact: its flattest direction is the valley's, from on it or beside it."""
-    import fitting.search as search
-
-    monkeypatch.setattr(search, "residuals", _valley_residuals(slope))
-    for g, phi in ((0.08, 100.0), (0.085, 130.0)):
-        got, n = search.valley_slope(problem, fitting.unknowns(problem, {"glue_strength": g, "evaporation_rate": phi}))
-        assert n == 9
-        # the Hessian's ratio of eigenvalues is ~1e4 (steep 2e3·(1+s²) across against 0.02 along the valley);
-        # the flattest eigenvector tilts from the valley by ~0.01/(1e3) per unit of slope
-        assert got == pytest.approx(slope, abs=2e-3)
-
-
-def test_valley_scan_steps_over_a_bump_to_the_lowest_point_along_the_valley(problem, monkeypatch):
-    """Along a valley of slope 0.45 whose floor has a bump between the start (z = 0.05, a local
-    minimum) and its lowest point (z = −0.15), the scan returns the lowest point with its loss;
-    a scan that finds nothing lower returns the start itself."""
-    import fitting.search as search
-
-    def floor(z):  # 1e-3 at the start, 5e-4 at z = -0.15, 2e-2 on the bump at z = -0.05
-        return (1e-3 * (1 - 0.5 * np.exp(-(((z + 0.15) / 0.02) ** 2))) + 200 * (z + 0.15) ** 2 * (z - 0.05) ** 2
-                + 5 * (z - 0.05) ** 2 * (z > 0.05))
-
-    monkeypatch.setattr(search, "residuals", _valley_residuals(0.45, floor))
-    start = fitting.unknowns(problem, {"glue_strength": 0.08 * np.exp(0.45 * 0.05), "evaporation_rate": 100 * np.exp(0.05)})
-    r = search.residuals(start, problem)
-    loss = 0.5 * float(np.sum(r**2))
-    assert loss == pytest.approx(1e-3, rel=1e-3)  # the start: a local minimum, floor 1e-3, nothing lower beside it
-    seen = []
-    y, low, n = search.valley_scan(problem, start, loss, 0.45, progress=lambda k, m, v: seen.append((k, m, v)))
-    assert n == len(seen) == 2 * len(search.VALLEY_SCAN_ALONG) * len(search.VALLEY_SCAN_ACROSS)
-    got = fitting.values_of(y)
-    z = np.log(got["evaporation_rate"] / 100.0)
-    assert z == pytest.approx(-0.15, abs=0.013)  # the scan's points: every 0.025 in log evaporation from the start
-    assert np.log(got["glue_strength"] / 0.08) == pytest.approx(0.45 * z, abs=0.011)
-    assert low == pytest.approx(0.5 * float(np.sum(search.residuals(y, problem) ** 2)))
-    assert low < loss and low == min(v for *_, v in seen)
-    same, value, _ = search.valley_scan(problem, y, low, 0.45)  # from the lowest: nothing lower
-    assert same is y and value == low
-
-
 def test_the_fit_s_polish_takes_levenberg_marquardt_from_what_the_valley_search_finds(problem, monkeypatch):
-    """``fit(polish=True)`` wiring, with the two valley moves replaced: the search "finds" the truth
-    (0.08, 100 /s); LM runs from there on the curves as measured and its end is the fit's, far below
-    where LM alone stopped from 2x off; a scan that finds nothing leaves it; the moves' simulations
-    are counted, and each move is in the record."""
+    """``fit(polish=True)`` wiring, with the valley search replaced: it "finds" the truth (0.08,
+    100 /s) on the smoothed curves; LM runs from there on the curves as measured and its end is the
+    fit's, far below where LM alone stopped from 2x off; its simulations are counted and recorded."""
     import fitting.orchestrate as orch
 
     import jax
@@ -192,25 +137,20 @@ def test_the_fit_s_polish_takes_levenberg_marquardt_from_what_the_valley_search_
         return found, 0.5 * float(np.sum(np.asarray(fitting.residuals(truth, p), float) ** 2)), 7
 
     monkeypatch.setattr(orch, "valley_search", search)
-    monkeypatch.setattr(orch, "valley_slope", lambda p, y: (calls.append(("slope", float(p.blur))) or 0.4, 9))
-    monkeypatch.setattr(orch, "valley_scan", lambda p, y, loss, slope: (calls.append(("scan", float(p.blur))) or y, loss, 72))
     start = {"glue_strength": 0.16, "evaporation_rate": 200.0}
-    plain = fitting.fit(problem, start, max_steps=2, search=False, progress=False)
-    assert not calls and "polish" not in plain.extra
+    # an end whose standard errors do not bound the two (here: any error beyond 1e-9 of the value) is left as it is
+    with monkeypatch.context() as m:
+        m.setattr(orch, "POLISH_UNDETERMINED", 1e-9)
+        plain = fitting.fit(problem, start, max_steps=2, search=False, progress=False, polish=True)
+    assert not calls and [r["step"] for r in plain.extra["polish"]] == ["skipped"]
     polished = fitting.fit(problem, start, max_steps=2, search=False, progress=False, polish=True)
     at_truth = 0.5 * float(np.sum(np.asarray(fitting.residuals(truth, problem), float) ** 2))
     assert polished.loss <= at_truth * (1 + 1e-6) and polished.loss < 0.1 * plain.loss
     got = polished.values
     # LM from the truth ends at this render's own minimum (measured: glue -2.1 %)
     assert abs(got["glue_strength"] / 0.08 - 1) < 0.05 and abs(got["evaporation_rate"] / 100 - 1) < 0.05
-    assert calls[:3] == [("search", orch.POLISH_BLUR), ("slope", orch.POLISH_BLUR), ("scan", 0.0)]
+    assert calls == [("search", orch.POLISH_BLUR)]
     record = polished.extra["polish"]
-    assert record[0]["step"] == "search" and record[0]["found_loss"] == pytest.approx(at_truth, rel=1e-6)
-    assert record[1]["step"] == "scan" and record[1]["found_loss"] is None
-    assert polished.n_residual_evals >= plain.n_residual_evals + len(record) // 2 * (7 + 1 + 9 + 72)
-    # an end whose standard errors do not bound the two (here: any error beyond 1e-9 of the value) is left as it is
-    calls.clear()
-    monkeypatch.setattr(orch, "POLISH_UNDETERMINED", 1e-9)
-    left = fitting.fit(problem, start, max_steps=2, search=False, progress=False, polish=True)
-    assert not calls and left.extra["polish"][0]["step"] == "skipped"
-    assert left.values == plain.values and left.n_residual_evals == plain.n_residual_evals
+    assert [r["step"] for r in record] == ["search"] and record[0]["simulations"] == 7 + 1 + 1  # its own, the end's, the found point's
+    assert record[0]["found_loss"] == pytest.approx(at_truth, rel=1e-6)
+    assert polished.n_residual_evals >= plain.n_residual_evals + 9
