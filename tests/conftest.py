@@ -36,7 +36,7 @@ from jaxlips.shared_data import shared_path  # noqa: E402
 #: Modules that take minutes (whole fits), longest first. They are run first, so that with several
 #: workers (pytest-xdist, one module per worker) the short modules fill the other workers meanwhile.
 LONG_MODULES = (
-    "test_preset_video_fit.py", "test_notebook.py", "test_readme_fit.py", "test_fitting_recovery.py", "test_problem_fit.py", "test_corpus.py",
+    "test_readme_fit.py", "test_preset_video_fit.py", "test_notebook.py", "test_fitting_recovery.py", "test_problem_fit.py", "test_corpus.py",
     "test_timestep.py", "test_whole_clip.py", "test_fitting_recovery_weak_glue.py", "test_glue_profile_fit.py",
     "test_resticking.py",
 )

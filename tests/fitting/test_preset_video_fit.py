@@ -12,9 +12,10 @@ evaporation 231 /s (5.7 SE off); with all but the last, (0.06, 120) came back +2
 
 Both commands run as a user runs them (subprocesses: float32, no 64-bit mode; under this suite's
 64-bit mode LM's arithmetic differs and the rugged loss of a (0.1, 60) clip ended at -8.7 % in the
-evaporation rate where the command ends at -2.5 %). Two pairs here, the cheapest of those that
-pass (each ~90 s on 2 cores, against ~190 s for (0.06, 120 /s), which passes too);
-``benchmarks/preset_recovery.py`` fits twelve, with the figures in its docstring.
+evaporation rate where the command ends at -2.5 %). One pair here, the cheapest of those that
+pass (~90 s on 2 cores, against ~190 s for (0.06, 120 /s), which passes too); a second one, (0.14,
+40 /s), passed here as well, but the two took ~250 s of the suite, which then ran past 10 minutes
+(678 s); ``benchmarks/preset_recovery.py`` fits twelve, with the figures in its docstring.
 """
 
 from __future__ import annotations
@@ -23,21 +24,17 @@ import json
 import subprocess
 import sys
 
-import pytest
-
 
 def _jaxlips(*args: str) -> None:
     done = subprocess.run([sys.executable, "-m", "jaxlips.cli", *args], capture_output=True, text=True, timeout=1200)
     assert done.returncode == 0, done.stderr[-3000:]
 
 
-@pytest.mark.parametrize(("glue", "evaporation"), [(0.12, 90.0), (0.14, 40.0)])
-def test_a_single_preset_video_is_fitted_with_the_default_options(tmp_path, glue, evaporation):
-    """Glue stronger than the default drying at two rates (the defaults are 0.08, 0 /s). Measured
-    (``benchmarks/preset_recovery.py``, the same commands): (0.12, 90) 0.1220 ± 0.0042 (+1.7 %,
-    z +0.5), 88.6 ± 3.4 /s (−1.6 %, z −0.4); (0.14, 40) 0.1437 ± 0.0076 (+2.6 %, z +0.5),
-    40.0 ± 7.1 /s (0.0 %)."""
-    truth = {"glue_strength": glue, "evaporation_rate": evaporation}
+def test_a_single_preset_video_is_fitted_with_the_default_options(tmp_path):
+    """Glue stronger than the default, drying (the defaults are 0.08, 0 /s). Measured
+    (``benchmarks/preset_recovery.py``, the same commands): 0.1220 ± 0.0042 (+1.7 %, z +0.5),
+    88.6 ± 3.4 /s (−1.6 %, z −0.4)."""
+    truth = {"glue_strength": 0.12, "evaporation_rate": 90.0}
     video = tmp_path / "v.mp4"
     _jaxlips("simulate", "single", "--resolution", "coarse", "--glue-strength", str(truth["glue_strength"]),
              "--evaporation-rate", str(truth["evaporation_rate"]), "--video", str(video), "--out", str(tmp_path / "sim"))
