@@ -1,4 +1,6 @@
-"""The start search: the best point of nested log grids of the saliva parameters before LM."""
+"""Searches in the saliva parameters without derivatives: the start search (the best points of nested
+log grids before LM) and the valley search (a pattern search from an end of LM, for the polish of
+:func:`fitting.orchestrate.fit`)."""
 
 from __future__ import annotations
 
@@ -34,7 +36,8 @@ DISTINCT = 0.3
 VALLEY_SCALES = {"glue_strength": 0.02, "evaporation_rate": 0.05}
 #: Its poll radii (units of :data:`VALLEY_SCALES`): 1 first; when a poll finds nothing lower, 3, then 0.5.
 VALLEY_RADII = (1.0, 3.0, 0.5)
-#: Points per poll, evenly around the circle.
+#: Points per poll, evenly around the circle (8 and 16, tried on the ends of the preset videos of
+#: ``benchmarks/preset_recovery.py``, found nothing lower on one of them where 12 did).
 VALLEY_DIRECTIONS = 12
 #: A move must lower the loss by this share.
 VALLEY_MARGIN = 1e-3
