@@ -39,7 +39,7 @@ from jaxlips.lips.parameters import PARAMETER_INFO, base_name, flat_names, is_po
 from .covariance import DEFAULT_METHOD, METHODS, standard_errors
 from .errors import FitError
 from .jacobian import residuals_and_jacobian
-from .problem import FitProblem, residuals, simulated_curves, start_values, unknowns, values_of
+from .problem import FitProblem, loss as point_loss, residuals, simulated_curves, start_values, unknowns, values_of
 from .result import FitResult
 from .search import realigned_candidates, search_candidates, valley_search
 from .solver import LevenbergMarquardt, final_residuals_and_jacobian, least_squares, solve_message, termination_norm
@@ -148,7 +148,7 @@ FINE_STAGE_RATIO = 10.0
 #: the truth (glue +21 %, evaporation +112 %, against +3 % / +34 % from the best end). A run of those
 #: stages is given up once its loss is above this factor times an end before it after a rejected step.
 REFINE_STAGE_RATIO = 1.5
-#: σ (frames) of the curves the valley search of ``fit(polish=True)`` compares (and its slope's stencil).
+#: σ (frames) of the curves the valley search of ``fit(polish=True)`` compares.
 POLISH_BLUR = 1.0
 #: ``fit(polish=True)`` leaves the end as it is when the standard error of the glue strength or the
 #: evaporation rate there is beyond this many times its value: the clip does not bound the valley the
@@ -344,9 +344,9 @@ def fit(
                     print(f"  ({len(fine_runs) - len(kept)} end(s) above {REFINE_STAGE_RATIO:g}x the best of this stage: "
                           "not refined further)", file=sys.stderr, flush=True)
     best = min(fine_runs or coarse_runs, key=lambda r: r["loss"])
-    polished, n_polish, rounds = [], 0, []
+    polished, n_polish, polish_record = [], 0, []
     if polish:  # the valley search: see the docstring
-        best, polished, n_polish, rounds = _polish(problem, best, solver, max_steps, progress, history_of, on_step,
+        best, polished, n_polish, polish_record = _polish(problem, best, solver, max_steps, progress, history_of, on_step,
                                                    offset=1000 * (len(stages) + 2), covariance_method=covariance_method)
     wall = time.perf_counter() - t0
     sol, y, res, jac, history = best["sol"], best["y"], best["res"], best["jac"], best["history"]
@@ -387,7 +387,7 @@ def fit(
                                "abandoned": bool(r["sol"].stats["abandoned"])} for r in coarse_runs]}
                if len(coarse_runs) > 1 else {})
         | ({"coarse_stage_blur_frames": float(blur)} if coarse is not problem else {})
-        | ({"polish": rounds} if rounds else {}),
+        | ({"polish": polish_record} if polish_record else {}),
     )
 
 
@@ -410,14 +410,10 @@ def _polish(problem, best, solver, max_steps, progress, history_of, on_step, off
         _say(say, f"  {why}")
         return best, [], 0, [{"step": "skipped", "why": why}]
     smoothed = dataclasses.replace(problem, blur=jnp.asarray(POLISH_BLUR, problem.scene.dtype))
-
-    def loss_on(p, y):
-        return 0.5 * float(np.sum(np.asarray(residuals(y, p), np.float64) ** 2))
-
-    at_end = loss_on(smoothed, best["y"])
+    at_end = point_loss(best["y"], smoothed)
     y_low, low, n = valley_search(smoothed, best["y"], at_end, progress=(
         (lambda k, v: print(f"  valley search: {k} simulations, loss {v:.6e}", file=sys.stderr, flush=True)) if say else None))
-    found = loss_on(problem, y_low) if low < at_end else None
+    found = point_loss(y_low, problem) if low < at_end else None
     n_sims = n + 1 + (found is not None)
     record = [{"step": "search", "smoothed_frames": POLISH_BLUR, "simulations": n_sims, "end_loss": best["loss"],
                "found_loss": found}]

@@ -70,6 +70,7 @@ __all__ = [
     "unknowns",
     "values_of",
     "start_values",
+    "loss",
     "fitted_scene",
     "simulated_curves",
     "residuals",
@@ -340,6 +341,13 @@ def residuals(y: LipParameters, problem: FitProblem) -> Array:
     traced into the caller's program. Compiling ``jax.jit(residuals)`` instead would compile the
     simulation a second time (measured: 7–9 s on the coarse mouth), once per problem structure."""
     return curve_residuals(y, problem, *simulated_curves(problem, y, count=problem.count_weight > 0))
+
+
+
+def loss(y: LipParameters, problem: FitProblem) -> float:
+    """0.5 Σ r² of :func:`residuals` at ``y``, in float64; inf where a residual is not finite."""
+    r = np.asarray(residuals(y, problem), dtype=np.float64)
+    return 0.5 * float(np.sum(r**2)) if np.all(np.isfinite(r)) else np.inf
 
 
 @jax.jit

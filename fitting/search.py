@@ -12,7 +12,7 @@ from jax.flatten_util import ravel_pytree
 from jaxlips.lips.parameters import PARAMETER_INFO
 
 from .errors import FitError
-from .problem import FitProblem, residuals, unknowns, values_of
+from .problem import FitProblem, loss as point_loss, residuals, unknowns, values_of
 
 __all__ = ["search_start", "search_candidates", "realigned_candidates", "valley_search", "batched_by_default",
            "SEARCH_LEVELS", "SEARCHED", "DISTINCT", "VALLEY_SCALES", "VALLEY_RADII", "VALLEY_DIRECTIONS",
@@ -58,17 +58,6 @@ def batched_by_default() -> bool:
 @jax.jit
 def _batched_residuals(points, problem):
     return jax.vmap(lambda p: residuals(p, problem))(points)
-
-
-def _loss(problem: FitProblem, y) -> float:
-    """0.5 Σ r² at ``y`` in float64; inf where a residual is not finite."""
-    r = np.asarray(residuals(y, problem), dtype=np.float64)
-    return 0.5 * float(np.sum(r**2)) if np.all(np.isfinite(r)) else np.inf
-
-
-def _shifted(problem: FitProblem, base: dict, shifts: dict, dtype):
-    """The unknowns of ``base`` (natural values) with each parameter of ``shifts`` times exp(shift)."""
-    return unknowns(problem, {**base, **{n: base[n] * float(np.exp(d)) for n, d in shifts.items()}}, dtype)
 
 
 def search_start(problem: FitProblem, y0, levels=SEARCH_LEVELS, searched=SEARCHED, *, progress=None,
@@ -166,7 +155,7 @@ def realigned_candidates(problem: FitProblem, candidates, realign, *, on_each=No
             moved = unknowns(problem, realign(values_of(y)), jax.tree_util.tree_leaves(y)[0].dtype)
         except FitError:
             continue
-        new = _loss(problem, moved)
+        new = point_loss(moved, problem)
         n += 2
         if on_each is not None:
             on_each(values_of(moved), loss, new)
@@ -200,14 +189,15 @@ def valley_search(problem: FitProblem, y, loss: float, scales=None, *, radii=VAL
     n_sims = 0
 
     def at(u):
-        return _shifted(problem, base, {n: step[k] * u[k] for k, n in enumerate(names)}, dtype)
+        return unknowns(problem, {**base, **{n: base[n] * float(np.exp(step[k] * u[k])) for k, n in enumerate(names)}},
+                        dtype)
 
     def loss_at(u):
         nonlocal n_sims
         if np.any(np.abs(step * u) > reach):  # beyond its reach: not run
             return np.inf
         n_sims += 1
-        return _loss(problem, at(u))
+        return point_loss(at(u), problem)
 
     u, best = np.zeros(2), float(loss)
     k = 0  # index into radii
