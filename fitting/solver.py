@@ -31,13 +31,15 @@ Three savings the compiled loop cannot make, all decided between steps:
   Jacobian inside 16–24 s of compilation, the Jacobian's program alone 7–10 s).
 * **No Jacobian for a rejected step**. Whether a trial is accepted depends on the residuals only
   (the trust region's ratio of actual to predicted reduction, the prediction from the last accepted
-  point's Jacobian), and a rejected step keeps the old Jacobian. After a rejection the next trial is
-  often rejected too (the trust region shrinking near a minimum), so there the trial point's
-  residuals are computed alone (one simulation instead of one with P tangents) and the step runs on
-  them with a zero Jacobian; if that trial is accepted after all, the step is run again with the
-  Jacobian. The decisions are those of the residuals program, whose float32 rounding can differ
-  from the Jacobian program's own: on a rugged loss a borderline trial can go the other way (the
-  path, not the method, changes).
+  point's Jacobian), and a rejected step keeps the old Jacobian. So every trial point's residuals
+  are computed alone first (one simulation instead of one with P tangents) and the step runs on
+  them with a zero Jacobian; only if that trial is accepted is the step run again with the
+  Jacobian. An accepted trial then costs one simulation more, a rejected one P tangents less. On
+  the README's TaL fit (five unknowns) 18 of 31 trials after an accepted step were rejected (the
+  trust region grows after each acceptance); until this change those were linearised first, and
+  only trials after a rejection went residuals first. The decisions are those of the residuals
+  program, whose float32 rounding can differ from the Jacobian program's own: on a rugged loss a
+  borderline trial can go the other way (the path, not the method, changes).
 * **Giving up a hopeless run** (``give_up``): a caller's test after each step, e.g. a run whose
   loss, after a rejected step, is still many times that of an end already found
   (:func:`fitting.orchestrate.fit`).
@@ -198,7 +200,7 @@ def least_squares(fn: Callable, solver: optx.AbstractLeastSquaresSolver, y0, arg
             jacobians += 1
         else:
             trial = None
-            if steps > 0 and int(state.num_steps_since_acceptance) > 0:  # after a rejection: residuals first
+            if steps > 0:  # every trial on its residuals first; linearised only where it is accepted
                 trial = _step(solver, step_fn, y, evaluate(state.y_eval, False), state)
                 trials += 1
                 if int(trial[1].num_steps_since_acceptance) == 0:  # accepted after all: linearise there

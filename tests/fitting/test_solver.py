@@ -94,8 +94,9 @@ def test_the_python_stepped_solve_takes_optimistix_s_steps():
     compiled step is cached): the same iterates, the same number of steps and result as
     optimistix.least_squares' compiled loop, on a curved problem and on the noise-floor one; one
     report per step, the loss that of the last accepted point (never rising). With the residuals and
-    Jacobian computed outside the step (``jacobian=``), and the trials after a rejected step run on the
-    residuals alone with a zero Jacobian: the same iterates again, with fewer Jacobians."""
+    Jacobian computed outside the step (``jacobian=``), and every trial run on its residuals alone with
+    a zero Jacobian first (linearised only where accepted): the same iterates again, with fewer
+    Jacobians."""
     from fitting.solver import least_squares
 
     t = jnp.linspace(0.0, 1.0, 40)
@@ -119,7 +120,7 @@ def test_the_python_stepped_solve_takes_optimistix_s_steps():
         np.testing.assert_allclose(np.asarray(ours.value), np.asarray(ref.value), rtol=1e-12, atol=1e-12)
         losses = [s["loss"] for s in steps]
         assert all(b <= a + 1e-15 for a, b in zip(losses, losses[1:])), losses
-        # the Jacobian given to the step, and a zero one on trials after a rejection (discarded when
+        # the Jacobian given to the step, and a zero one on every trial (discarded when
         # the trial is rejected, recomputed when it is accepted; kept, it would stall the next step):
         # the same iterates, on the noise floor at a tolerance that rejects step after step
         tight = LevenbergMarquardt(rtol=1e-9, atol=1e-9, norm=termination_norm)
@@ -129,10 +130,10 @@ def test_the_python_stepped_solve_takes_optimistix_s_steps():
                              on_step=steps.append)
         assert lazy.result == ref.result and int(lazy.stats["num_steps"]) == int(ref.stats["num_steps"])
         np.testing.assert_allclose(np.asarray(lazy.value), np.asarray(ref.value), rtol=1e-12, atol=1e-12)
-        after = [b["accepted"] for a, b in zip(steps, steps[1:]) if not a["accepted"]]  # steps after a rejection
-        trials, redone = len(after), sum(after)  # each such step a trial; linearised again where accepted
-        assert lazy.stats["num_trials"] == trials and lazy.stats["num_jacobians"] == len(steps) - trials + redone
-        assert trials >= 3 or fn is curved, steps  # the noise floor rejects steps
+        after = [b["accepted"] for b in steps[1:]]  # every step after the first is a trial
+        trials, redone = len(after), sum(after)  # linearised (once more) only where accepted
+        assert lazy.stats["num_trials"] == trials and lazy.stats["num_jacobians"] == 1 + redone
+        assert trials - redone >= 3 or fn is curved, steps  # the noise floor rejects steps
     # out of steps: reported as such
     short = least_squares(curved, LevenbergMarquardt(rtol=1e-12, atol=1e-12), jnp.array([0.5, 0.5]), 1.5, max_steps=2)
     assert short.result == optx.RESULTS.nonlinear_max_steps_reached and int(short.stats["num_steps"]) == 2
