@@ -7,7 +7,7 @@ the muscles do, so the demo fits the onset only if asked
 (``--fit glue_strength,evaporation_rate,muscle_gain,onset``).
 
 On a video, with no --from/--duration, the fit sees the clip's first opening (from 0.15 s before the
-first open frame to the frame before the lips close again, at most 0.45 s), and the muscles' onset
+first open frame to the frame before the lips close again, at most 1 s), and the muscles' onset
 starts where the model's first opening falls on the video's (fitting/window.py).
 
 Outputs (``--out DIR``): params.json, curves.csv, fit.png (and fitted.mp4 with ``--video``). They are

@@ -151,3 +151,12 @@ def test_dev_py_help_lists_every_job():
 def test_demo_output_folder_is_ignored():
     lines = (ROOT / ".gitignore").read_text().splitlines()
     assert any(ln.strip().rstrip("/").lstrip("/") == "jaxlips-demo" for ln in lines)
+
+
+def test_fit_help_states_the_first_opening_window_s_limit():
+    """The help is written without importing fitting (no jax): its figure must follow the code's."""
+    from fitting.window import LEAD, MAX_DURATION
+
+    text = " ".join(_subparsers()["fit"].description.split())
+    assert f"from {LEAD:g} s before the first open frame" in text
+    assert f"at most {MAX_DURATION:g} s)" in text
