@@ -44,7 +44,9 @@ def ensure_env() -> None:
     if STAMP.exists() and STAMP.read_text() == fp:
         return
     _run([PY, "-m", "pip", "install", "--quiet", "--upgrade", "pip"])
-    _run([PY, "-m", "pip", "install", "--quiet", "-e", f"{ROOT}[test]"])
+    # --no-compile: no byte-compiling of every installed module (jax, scipy, matplotlib, ...) up front;
+    # Python compiles what it imports when it imports it (measured: the install 39.9 -> 35.1 s)
+    _run([PY, "-m", "pip", "install", "--quiet", "--no-compile", "-e", f"{ROOT}[test]"])
     STAMP.write_text(fp)
 
 

@@ -4,7 +4,9 @@ Its own module, as the suite hands whole modules to its workers: it is one of th
 fit with the systematic term, the non-sticky comparison and the fitted video (``LONG_MODULES`` in
 conftest). The one change to the printed command is the video: ``my_mouth.mp4`` becomes the TaL clip.
 It runs as a user runs it, in a process of its own (float32 without this suite's 64-bit mode, under
-which LM's arithmetic differs: in-process it ended at glue 0.043, loss 4.20, against 0.145, 3.18).
+which LM's arithmetic differs: in-process the README's earlier example, a window starting open at 1.2 s,
+ended at glue 0.043, loss 4.20, against 0.145, 3.18). Under the suite's workers the process inherits
+their one XLA thread (conftest), as the figures in the README's note on this example say.
 """
 
 from __future__ import annotations
@@ -39,7 +41,6 @@ def test_the_readme_fit_example_runs_on_the_tal_clip(shared, tmp_path):
     done = subprocess.run([sys.executable, "-m", "jaxlips.cli", *args], cwd=tmp_path, capture_output=True, text=True,
                           timeout=1200)
     assert done.returncode == 0, done.stderr[-3000:]
-    assert "not determined by this clip" in done.stdout  # the summary says what one opening cannot fix
     out = tmp_path / args[args.index("--out") + 1]
     for f in ("params.json", "curves.csv", "fit.png", "fitted.mp4"):
         assert (out / f).stat().st_size > 0, f
@@ -48,7 +49,14 @@ def test_the_readme_fit_example_runs_on_the_tal_clip(shared, tmp_path):
     for n in ("glue_strength", "evaporation_rate", "onset", "muscle_gain"):
         assert math.isfinite(p[n]), (n, p[n])
         assert p[n + "_stderr"] is not None and math.isfinite(p[n + "_stderr"]) and p[n + "_stderr"] > 0, n
-    assert [r["step"] for r in p["polish"]] == ["skipped"]  # errors beyond 10x the values: nothing to polish
-    assert p["window"] == pytest.approx([1.2, 0.8])  # (start, duration): --from 1.2 --duration 0.8
+    # the first opening from rest pins both saliva parameters down (as the README says): each error bar
+    # below its value, so the summary names neither as undetermined, and the end is polished
+    for n in ("glue_strength", "evaporation_rate"):
+        assert 0 < p[n + "_stderr"] < p[n], (n, p[n], p[n + "_stderr"])
+    assert "not determined by this clip" not in done.stdout
+    assert p["polish"][0]["step"] == "search", p["polish"]
+    assert p["window"] == pytest.approx([0.0, 0.45])  # (start, duration): --from 0 --duration 0.45
+    # the sticky mouth follows the video better than the best non-sticky one, summed over the metrics
+    assert sum(p["l2_fitted"].values()) < sum(p["nonsticky"]["l2"].values()), (p["l2_fitted"], p["nonsticky"])
     header = (out / "curves.csv").read_text().splitlines()[0]
     assert {"t", "target_area", "fitted_area", "nonsticky_area"} <= set(header.split(","))
