@@ -17,7 +17,13 @@ Run by hand (needs scipy: ``.venv/bin/pip install scipy``):
 Measured (2-vCPU CPU, one core, the other busy): ``--mesh paper --only lm`` at session 11 (the
 stretch filter of ``jaxlips.lips.saliva``): converged, glue −2.5 %, evaporation +0.6 %, 35
 iterations, 165 simulation-equivalents, 629–700 s wall; at session 10 it stopped at −9.8 % / −9.6 %
-after 11 iterations (340 s).
+after 11 iterations (340 s). Session 18, the solver's every-trial-on-its-residuals-first rule
+(fitting.solver) against the code before it, side by side (one core each, the same VM and hour): the
+same 35 iterations and result (glue −2.5 %, evaporation +0.6 %), 743 s against 736 s of fitting
+(171 against 165 simulation-equivalents: this fit's trials are mostly accepted, so the residuals run
+first cost one simulation more each; on the README's TaL fit, whose trials are mostly rejected, the
+rule took 135 s against 161 s). Both above the 629 s of session 11 (the VM was slower) and the issue's
+5 minutes.
 """
 
 from __future__ import annotations
