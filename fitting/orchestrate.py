@@ -44,7 +44,7 @@ from .result import FitResult
 from .search import realigned_candidates, search_candidates, valley_search
 from .solver import LevenbergMarquardt, final_residuals_and_jacobian, least_squares, solve_message, termination_norm
 
-__all__ = ["fit", "fit_clip", "write_outputs", "is_complete", "NONSTICKY_MAX_STEPS", "NONSTICKY_NUISANCES", "OUTPUT_FILES", "DEFAULT_STARTS",
+__all__ = ["fit", "fit_clip", "write_outputs", "is_complete", "NONSTICKY_MAX_STEPS", "NONSTICKY_TOLERANCE", "NONSTICKY_NUISANCES", "OUTPUT_FILES", "DEFAULT_STARTS",
            "DEFAULT_BLUR", "REFINE_BLURS", "REFINE_STAGE_RATIO", "POLISH_BLUR", "POLISH_UNDETERMINED"]
 
 
@@ -433,6 +433,11 @@ NONSTICKY_NUISANCES = ("onset", "muscle_gain", "rise")
 #: LM steps at most for the non-sticky comparison fit (the gain and onset only; measured on the demo it
 #: ran past 8 minutes with 30 steps, chasing the float32 noise floor of the loss).
 NONSTICKY_MAX_STEPS = 10
+#: The non-sticky comparison's tolerance at the least (on its log values; the fit's ``tolerance`` if
+#: looser). Its result is an L2 ratio printed to two decimals, which a 1 % step of its nuisances does not
+#: move. At the fit's 1e-3 the built-in demo's comparison (the gain alone) ran out of its 10 steps at a
+#: loss flat to 1e-5 (gain 2.80, 2.75, 2.76) and was reported as not converged.
+NONSTICKY_TOLERANCE = 1e-2
 #: What a fit writes into its output folder (``params.json`` last).
 OUTPUT_FILES = ("curves.csv", "fit.png", "params.json")
 
@@ -716,8 +721,10 @@ def fit_clip(
         ns_names = tuple(n for n in problem.names if n in NONSTICKY_NUISANCES) or ("muscle_gain",)
         _say(progress, "comparison: the best non-sticky fit (" + ", ".join(ns_names) + ")")
         ns_start = {n: result.values[n] for n in ns_names if n in result.values}
+        ns_tol = max(tolerance, NONSTICKY_TOLERANCE)
         ns = fit(make_problem(ns_scene, target, ns_names, origin=origin), ns_start or None,
-                 max_steps=min(max_steps, NONSTICKY_MAX_STEPS), progress=progress, search=False, **tol)
+                 max_steps=min(max_steps, NONSTICKY_MAX_STEPS), progress=progress, search=False, rtol=ns_tol,
+                 atol=ns_tol)
         nonsticky_curves = ns.fitted
         l2s, l2n = result.l2(), ns.l2()
         info["nonsticky"] = {"values": ns.values, "l2": l2n, "converged": ns.converged, "message": ns.message}

@@ -267,16 +267,29 @@ def test_a_fit_without_start_values_starts_from_sensible_defaults(mesh):
     assert np.all(np.isfinite(np.asarray(ravel_pytree(unknowns(problem, start))[0])))
 
 
-def test_fit_command_reports_the_nonsticky_comparison(tmp_path, capsys, mesh):
+def test_fit_command_reports_the_nonsticky_comparison(tmp_path, capsys, mesh, monkeypatch):
     """The non-sticky comparison prints its progress, its convergence and the L2 ratio per metric
-    with its meaning (issue #14, item 4: silent for minutes, convergence only in params.json)."""
+    with its meaning (issue #14, item 4: silent for minutes, convergence only in params.json). It
+    stops at its own tolerance when the fit's is tighter (``NONSTICKY_TOLERANCE``: at the fit's 1e-3
+    the built-in demo's comparison ran out of steps on a flat loss and was reported not converged)."""
+    import fitting.orchestrate as orchestrate
     from analysis.curves import write_csv
     from fitting import soft_curves
 
+    tolerances = []
+    real_fit = orchestrate.fit
+
+    def spy(problem, *args, **kwargs):
+        tolerances.append((problem.names, kwargs.get("rtol"), kwargs.get("atol")))
+        return real_fit(problem, *args, **kwargs)
+
+    monkeypatch.setattr(orchestrate, "fit", spy)
     scene, _ = scenario_scene("single", mesh, fps=30, hard=False, evaporation_rate=100.0, dtype=jnp.float32)
     pos, dam, t = simulate(scene, n_frames=12).with_rest()
     csv = write_csv(soft_curves(mesh, pos, dam, t), tmp_path / "curves.csv")
-    rc = main(["fit", str(csv), "--fit", "muscle_gain", "--no-search", "--max-steps", "2", "--tolerance", "1e-2"])
+    rc = main(["fit", str(csv), "--fit", "muscle_gain", "--no-search", "--max-steps", "2", "--tolerance", "1e-3"])
+    assert [tol for _, *tol in tolerances] == [[1e-3, 1e-3], [orchestrate.NONSTICKY_TOLERANCE] * 2], tolerances
+    assert orchestrate.NONSTICKY_TOLERANCE == 1e-2
     err = capsys.readouterr().err
     assert rc in (0, 1)
     assert "comparison: the best non-sticky fit (muscle_gain)" in err
