@@ -343,7 +343,6 @@ def residuals(y: LipParameters, problem: FitProblem) -> Array:
     return curve_residuals(y, problem, *simulated_curves(problem, y, count=problem.count_weight > 0))
 
 
-
 def loss(y: LipParameters, problem: FitProblem) -> float:
     """0.5 Σ r² of :func:`residuals` at ``y``, in float64; inf where a residual is not finite."""
     r = np.asarray(residuals(y, problem), dtype=np.float64)

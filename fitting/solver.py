@@ -203,7 +203,7 @@ def least_squares(fn: Callable, solver: optx.AbstractLeastSquaresSolver, y0, arg
             if steps > 0:  # every trial on its residuals first; linearised only where it is accepted
                 trial = _step(solver, step_fn, y, evaluate(state.y_eval, False), state)
                 trials += 1
-                if int(trial[1].num_steps_since_acceptance) == 0:  # accepted after all: linearise there
+                if int(trial[1].num_steps_since_acceptance) == 0:  # accepted: run it again, linearised
                     trial = None
             if trial is None:
                 trial = _step(solver, step_fn, y, evaluate(state.y_eval, True), state)
