@@ -44,12 +44,16 @@ from .result import FitResult
 from .search import realigned_candidates, search_candidates, valley_search
 from .solver import LevenbergMarquardt, final_residuals_and_jacobian, least_squares, solve_message, termination_norm
 
-__all__ = ["fit", "fit_clip", "write_outputs", "is_complete", "NONSTICKY_MAX_STEPS", "NONSTICKY_TOLERANCE", "NONSTICKY_NUISANCES", "OUTPUT_FILES", "DEFAULT_STARTS",
+__all__ = ["fit", "fit_clip", "write_outputs", "is_complete", "NONSTICKY_MAX_STEPS", "NONSTICKY_TOLERANCE", "NONSTICKY_NUISANCES", "OUTPUT_FILES", "DEFAULT_STARTS", "SAME_START",
            "DEFAULT_BLUR", "REFINE_BLURS", "REFINE_STAGE_RATIO", "POLISH_BLUR", "POLISH_UNDETERMINED"]
 
 
 #: LM runs of a fit with a start search (from the search's best distinct points, see :func:`fit`)
 DEFAULT_STARTS = 3
+#: Two LM starts within this of each other in every unknown (log values; the onset in s) are one start
+#: (:func:`fit` runs it once): far below the fit's tolerance of 1e-3, above float round-off of a value
+#: sent through its natural units and back.
+SAME_START = 1e-6
 #: σ (frames) of the coarse stage's smoothing of the curves over time (see :func:`fit`)
 DEFAULT_BLUR = 2.0
 #: σ (frames) of the stages between the coarse one and the curves as measured, for the hard switch's
@@ -86,9 +90,24 @@ def _lm_runs(problem, candidates, solver, max_steps, n_search, progress, history
     its solution, end, residuals, Jacobian there, loss and its iterations' history.
 
     ``give_up_ratio``: a run is abandoned after a rejected step (its trust region shrinking: near a
-    minimum) whose loss is still above this factor times the lowest end of the runs before it."""
-    runs = []
+    minimum) whose loss is still above this factor times the lowest end of the runs before it.
+
+    A candidate within :data:`SAME_START` of an earlier one (every unknown) is not run again: LM is
+    deterministic, so its run would repeat the earlier one. Such twins come from the search's
+    candidates and their realigned points (an aligned candidate realigns onto itself) and from runs
+    of a stage that ended at the same point, refined in the next stage: measured on the README's TaL
+    fit, 4 of its 12 LM runs."""
+    runs, tried = [], []
     for k, (y_start, start_loss) in enumerate(candidates):
+        flat = np.concatenate([np.ravel(np.asarray(v, np.float64)) for v in jax.tree_util.tree_leaves(y_start)])
+        twin = next((j for j, f in tried if f.shape == flat.shape and np.max(np.abs(f - flat), initial=0.0) <= SAME_START),
+                    None)
+        if twin is not None:
+            if progress is True:
+                print(f"  (start {k + 1}/{len(candidates)}: the same point as start {twin + 1}, not run again)",
+                      file=sys.stderr, flush=True)
+            continue
+        tried.append((k, flat))
         bound = (give_up_ratio or math.inf) * min((r["loss"] for r in runs), default=math.inf)
 
         history = history_of.new()

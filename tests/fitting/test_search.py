@@ -154,3 +154,26 @@ def test_the_fit_s_polish_takes_levenberg_marquardt_from_what_the_valley_search_
     assert [r["step"] for r in record] == ["search"] and record[0]["simulations"] == 7 + 1 + 1  # its own, the end's, the found point's
     assert record[0]["found_loss"] == pytest.approx(at_truth, rel=1e-6)
     assert polished.n_residual_evals >= plain.n_residual_evals + 9
+
+
+def test_a_realigned_point_that_did_not_move_is_not_a_second_start(problem, capsys):
+    """``realign`` that keeps every value (as it does for a candidate already aligned with the
+    clip's opening) gives each candidate a twin a round-off away; of the three best points (the best
+    candidate, its twin, the second candidate) LM runs from the two distinct ones, and says so."""
+    import fitting.orchestrate as orch
+
+    runs = []
+    real = orch.least_squares
+
+    def counted(fn, solver, y0, *args, **kw):
+        runs.append(fitting.values_of(y0))
+        return real(fn, solver, y0, *args, **kw)
+
+    start = {"glue_strength": 0.16, "evaporation_rate": 200.0}
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(orch, "least_squares", counted)
+        result = fitting.fit(problem, start, max_steps=1, starts=3, blur=0.0, realign=lambda v: dict(v), progress=True)
+    assert len(runs) == 2 and runs[0] != runs[1]
+    ends = result.extra["lm_starts"]
+    assert len(ends) == 2 and ends[0]["start"] != ends[1]["start"]
+    assert "start 2/3: the same point as start 1, not run again" in capsys.readouterr().err
