@@ -635,10 +635,15 @@ def fit_clip(
         target = target.window(*window)
     if source is not None and measure is None and path.suffix.lower() != ".csv":
         def measure(values, phase, origin):  # our render of ``values`` at the video's mouth size, rate and window
+            # on the video's frame grid (the simulation's origin, whole ms, is not on it): the render
+            # starts at rest up to a frame earlier, so that its frames fall ``phase`` of a frame before
+            # the video's, all of the window's frames (measured before: one frame lost and the phases
+            # 0.02 frame off, on a preset video's window)
+            grid = target.start - math.ceil((target.start - origin) * fps - 1e-6) / fps
             sv = synthetic_video(scenario=scenario, resolution=mesh, dtype=jdtype, dt_max=dt_max, rise=rise,
-                                 event=event, truth=values, phase=phase, start=origin, fps=fps, mouth_px=mouth_px,
-                                 duration=target.end - origin + 1.0 / fps, **how)
-            return sv.target.window(target.start - phase / fps, target.end - target.start)
+                                 event=event, truth=values, phase=phase, start=grid, fps=fps, mouth_px=mouth_px,
+                                 duration=target.end - grid + 1.0 / fps, **how)
+            return sv.target.window(target.start - (phase + 0.5) / fps, target.end - target.start + 1.0 / fps)
     if whole_clip:
         from .clip import WHOLE_CLIP_NAMES, fit_whole_clip
 

@@ -195,6 +195,7 @@ def make_problem(
     smoothness: float = 0.0,
     count_weight: float = 0.0,
     profile_smoothness: float = PROFILE_SMOOTHNESS,
+    n_frames: int = 0,
 ) -> FitProblem:
     """Set up a fit of ``names`` (fields of :class:`LipParameters`) so that ``scene`` matches ``target``.
 
@@ -204,7 +205,10 @@ def make_problem(
     ω·(c_{k−1} − 2c_k + c_{k+1}) of its knot values, appended to the residuals when ``"activation"``
     is fitted (a scene with an activation curve; :func:`residuals`). ``count_weight``: κ of the count
     rows (0: none; :data:`COUNT_WEIGHT`). ``profile_smoothness``: ω of the glue profile's roughness
-    rows when ``"glue_profile"`` is fitted (a scene with a profile: :meth:`Scene.with_glue_profile`)."""
+    rows when ``"glue_profile"`` is fitted (a scene with a profile: :meth:`Scene.with_glue_profile`).
+    ``n_frames``: frames to simulate at the least (default: those that reach the last target frame);
+    problems with the same number of target frames and of simulated frames share compiled programs
+    (:func:`fitting.systematic.systematic_shifts` gives its renders' problems the fit's)."""
     names = tuple(names)
     unknown = [n for n in names if n not in PARAMETER_INFO]
     if unknown:
@@ -225,7 +229,7 @@ def make_problem(
     origin = float(origin)
     if not origin <= target.start + 1e-9:
         raise FitError(f"the simulation must start at or before the first frame ({target.start:g} s), got {origin:g} s")
-    n_frames = max(2, math.ceil((target.end - origin) * scene.fps - 1e-9))
+    n_frames = max(2, math.ceil((target.end - origin) * scene.fps - 1e-9), int(n_frames))
     dtype = scene.dtype
     return FitProblem(
         scene=scene.starting_at(origin),

@@ -60,7 +60,8 @@ PHASES = (0.0, 1.0 / 3.0, 2.0 / 3.0)
 
 def systematic_shifts(problem: FitProblem, values: dict[str, float],
                       measure: Callable[[dict[str, float], float, float], Target],
-                      phases: Sequence[float] = PHASES) -> np.ndarray:
+                      phases: Sequence[float] = PHASES,
+                      on_render: Callable[[float, Target], None] | None = None) -> np.ndarray:
     """(K, P) shifts of the unknowns (log values for the positive parameters, in ``problem.names``
     order) that a refit of our render of ``values`` would make, one per camera phase.
 
@@ -69,7 +70,9 @@ def systematic_shifts(problem: FitProblem, values: dict[str, float],
     camera whose frames fall ``phase`` of a frame before the clip's frame grid, and measured as the
     video was (:func:`fitting.synthetic.synthetic_video` with ``start=origin``). The problem of each render is ``problem``'s
     (scene, fitted names, soft-metric and measurement settings) on that render's frames; only its data
-    rows enter (a fit with priors' rows is not supported here)."""
+    rows enter (a fit with priors' rows is not supported here). Each render's problem simulates as many
+    frames as ``problem`` (at the least), so that a render measured on the clip's frames shares the
+    fit's compiled Jacobian. ``on_render(phase, target)`` is called with each render's target."""
     if problem.num_penalty_rows:
         raise ValueError("systematic_shifts: a problem with prior rows (activation, glue profile) is not supported")
     dtype = jnp.float64 if jax.config.jax_enable_x64 else None
@@ -77,10 +80,12 @@ def systematic_shifts(problem: FitProblem, values: dict[str, float],
     start = float(problem.scene.time_origin)
     for phase in phases:
         target = measure(values, float(phase), start)
+        if on_render is not None:
+            on_render(float(phase), target)
         origin = min(start, float(target.t[0]))
         p = make_problem(problem.scene, target, problem.names, tau=problem.tau, visible_gap=problem.visible_gap,
                          measurement=problem.work_width is not None, origin=origin,
-                         count_weight=problem.count_weight)
+                         count_weight=problem.count_weight, n_frames=problem.n_frames)
         res, jac = residuals_and_jacobian(p, unknowns(p, values, dtype))
         res, jac = np.asarray(res, np.float64), np.asarray(jac, np.float64)
         shifts.append(-np.linalg.lstsq(jac, res, rcond=None)[0])
@@ -123,10 +128,21 @@ def add_systematic(result: FitResult, problem: FitProblem,
     """:func:`with_systematic` of the shifts of :func:`systematic_shifts`, or ``result`` as it is
     when a render of the fitted mouth cannot be measured (the analysis finds no opening in it: a
     :class:`~fitting.errors.FitError`), with ``extra["systematic_error"]`` saying why; the fit is not
-    lost for it. Returns (result, that message or None)."""
+    lost for it. ``extra["systematic_frames"]`` records each render's measured frames: their number and
+    the camera's phase as measured, (the fit's first frame time − the render's) × frame rate, against
+    the fit's frames. Returns (result, that message or None)."""
+    fps, t0 = float(problem.scene.fps), float(problem.t[0])
+    frames = []
+
+    def record(phase, target):
+        frames.append({"phase": phase, "frames": int(len(target.t)),
+                       "measured_phase": round((t0 - float(target.t[0])) * fps, 6)})
+
     try:
-        shifts = systematic_shifts(problem, result.values, measure)
+        shifts = systematic_shifts(problem, result.values, measure, on_render=record)
     except FitError as exc:
         msg = f"not added: a render of the fitted mouth could not be measured ({exc})"
         return dataclasses.replace(result, extra={**result.extra, "systematic_error": msg}), msg
-    return with_systematic(result, problem, shifts), None
+    out = with_systematic(result, problem, shifts)
+    extra = {**out.extra, "systematic_frames": {"fit": int(len(problem.t)), "renders": frames}}
+    return dataclasses.replace(out, extra=extra), None

@@ -1,5 +1,5 @@
-"""Issue #14: a video rendered by ``jaxlips simulate single`` (the preset: 0.25 s ramp, hard breaking
-switch, values away from the defaults) is fitted by ``jaxlips fit`` with its default options.
+"""Issue #14: videos rendered by ``jaxlips simulate single`` (the preset: 0.25 s ramp, hard breaking
+switch, values away from the defaults) are fitted by ``jaxlips fit`` with its default options.
 
 What makes this work (fitting.orchestrate.fit_clip on a video): the fit breaks the saliva by the hard
 switch with its break instants' derivatives (:func:`jaxlips.lips.saliva.event_damage_update`), fits the
@@ -10,12 +10,13 @@ the evaporation lowers their threshold, LM refines through curves smoothed over 
 insets (``fitting.measurement.LIPS_INSET_PX``). Measured before these (0.1, 60): glue +31 %,
 evaporation 231 /s (5.7 SE off); with all but the last, (0.06, 120) came back +20 % / +34 %.
 
-Both commands run as a user runs them (subprocesses: float32, no 64-bit mode; under this suite's
-64-bit mode LM's arithmetic differs and the rugged loss of a (0.1, 60) clip ended at -8.7 % in the
-evaporation rate where the command ends at -2.5 %). One pair here, the cheapest of those that
-pass (~90 s on 2 cores, against ~190 s for (0.06, 120 /s), which passes too); a second one, (0.14,
-40 /s), passed here as well, but the two took ~250 s of the suite, which then ran past 10 minutes
-(678 s); ``benchmarks/preset_recovery.py`` fits twelve, with the figures in its docstring.
+Two pairs, each rendered and fitted by the command line's own entry point
+(``jaxlips.cli.main(["simulate", …])`` then ``main(["fit", …])``, exactly the arguments a user
+types), both in one process of their own: float32 as a user runs them (under this suite's 64-bit mode
+LM's arithmetic differs: the rugged loss of a (0.1, 60) clip ended at -8.7 % in the evaporation rate
+where the command ends at -2.5 %), and the second pair reuses the programs the first one compiled (the
+same mesh, rate and window length). ``benchmarks/preset_recovery.py`` fits twelve pairs, with the
+figures in its docstring.
 """
 
 from __future__ import annotations
@@ -23,30 +24,51 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import textwrap
+
+import pytest
+
+#: (glue strength, evaporation rate /s): both away from the defaults (0.08, 0 /s), one stronger and
+#: drying fast, one stronger still and drying slowly. Measured (``benchmarks/preset_recovery.py``, the
+#: same commands): 0.1220 ± 0.0042 (+1.7 %, z +0.5), 88.6 ± 3.4 /s (−1.6 %, z −0.4); (0.14, 40):
+#: +2.6 % (z +0.5), 0.0 %.
+PAIRS = ((0.12, 90.0), (0.14, 40.0))
 
 
-def _jaxlips(*args: str) -> None:
-    done = subprocess.run([sys.executable, "-m", "jaxlips.cli", *args], capture_output=True, text=True, timeout=1200)
+def test_single_preset_videos_are_fitted_with_the_default_options(tmp_path):
+    script = textwrap.dedent(f"""
+        import sys
+        from jaxlips.cli import main
+        for g, phi in {PAIRS!r}:
+            d = f"{tmp_path}/{{g:g}}_{{phi:g}}"
+            for argv in (["simulate", "single", "--resolution", "coarse", "--glue-strength", str(g),
+                          "--evaporation-rate", str(phi), "--video", d + "/v.mp4", "--out", d + "/sim"],
+                         ["fit", d + "/v.mp4", "--box", "auto", "--scenario", "single", "--no-nonsticky",
+                          "--out", d + "/fit"]):
+                rc = main(argv)
+                if rc:
+                    sys.exit(f"{{argv[:2]}} ({{g:g}}, {{phi:g}}): exit {{rc}}")
+    """)
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=1500)
     assert done.returncode == 0, done.stderr[-3000:]
-
-
-def test_a_single_preset_video_is_fitted_with_the_default_options(tmp_path):
-    """Glue stronger than the default, drying (the defaults are 0.08, 0 /s). Measured
-    (``benchmarks/preset_recovery.py``, the same commands): 0.1220 ± 0.0042 (+1.7 %, z +0.5),
-    88.6 ± 3.4 /s (−1.6 %, z −0.4)."""
-    truth = {"glue_strength": 0.12, "evaporation_rate": 90.0}
-    video = tmp_path / "v.mp4"
-    _jaxlips("simulate", "single", "--resolution", "coarse", "--glue-strength", str(truth["glue_strength"]),
-             "--evaporation-rate", str(truth["evaporation_rate"]), "--video", str(video), "--out", str(tmp_path / "sim"))
-    _jaxlips("fit", str(video), "--box", "auto", "--scenario", "single", "--no-nonsticky", "--out", str(tmp_path / "fit"))
-    got = json.loads((tmp_path / "fit" / "params.json").read_text())
-    assert got["converged"], got["message"]
-    assert set(got["parameters"]) >= {"glue_strength", "evaporation_rate", "onset", "muscle_gain", "rise"}
-    assert got["window"][1] >= 0.9  # the opening, to the end of the clip
-    assert "systematic error" in got["stderr_method"]  # the error bars carry the measurement's term
-    assert 0.15 < got["rise"] < 0.4  # the preset's 0.25 s
-    for name, true in truth.items():
-        rel = got[name] / true - 1
-        z = (got[name] - true) / got[f"{name}_stderr"]
-        print(f"{name}: {got[name]:.5g} ± {got[f'{name}_stderr']:.2g} ({100 * rel:+.1f} %), true {true:g}, z = {z:+.2f}")
-        assert abs(rel) <= 0.05 and abs(z) <= 2.5, (name, rel, z)
+    failures = []
+    for g, phi in PAIRS:
+        got = json.loads((tmp_path / f"{g:g}_{phi:g}" / "fit" / "params.json").read_text())
+        assert got["converged"], got["message"]
+        assert set(got["parameters"]) >= {"glue_strength", "evaporation_rate", "onset", "muscle_gain", "rise"}
+        assert got["window"][1] >= 0.9  # the opening, to the end of the clip
+        assert "systematic error" in got["stderr_method"]  # the error bars carry the measurement's term
+        # its renders measured on the video's frames, each camera at its phase (these were one frame
+        # short and 0.02 frame off when the render's grid followed the simulation's origin, whole ms)
+        sf = got["systematic_frames"]
+        assert [r["frames"] for r in sf["renders"]] == [sf["fit"]] * 3
+        assert [r["measured_phase"] for r in sf["renders"]] == pytest.approx([r["phase"] for r in sf["renders"]], abs=1e-3)
+        assert 0.15 < got["rise"] < 0.4  # the preset's 0.25 s
+        for name, true in (("glue_strength", g), ("evaporation_rate", phi)):
+            rel = got[name] / true - 1
+            z = (got[name] - true) / got[f"{name}_stderr"]
+            print(f"({g:g}, {phi:g}) {name}: {got[name]:.5g} ± {got[f'{name}_stderr']:.2g} ({100 * rel:+.1f} %), "
+                  f"true {true:g}, z = {z:+.2f}")
+            if not (abs(rel) <= 0.05 and abs(z) <= 2.5):
+                failures.append(((g, phi), name, rel, z))
+    assert not failures, failures
