@@ -4,7 +4,32 @@ then ``jaxlips fit v.mp4 --box auto --scenario single --no-nonsticky``; prints e
 truth, and the loss at the truth under the fit's own model (is a miss the optimiser's or the model's?).
 
 Run by hand: ``.venv/bin/python benchmarks/preset_recovery.py [--pairs 0.1,60 0.06,120 ...] [--out DIR]``
-(~2–5 min a pair on 2 cores). Measured (session 17, at the polish of :func:`fitting.orchestrate.fit`,
+(~2–5 min a pair on 2 cores).
+
+Session 19, the start search realigning every grid point's onset (fitting.orchestrate.fit's
+``realign``), against the code before it, side by side on one XLA thread each (``jaxlips fit`` as
+above, two fits at a time on the 2 vCPUs; error %, z):
+
+    true (g, φ)    grid at one onset (before)           every grid point aligned (now)
+    0.10,  60      +2.3 / +0.2   (z +1.7 / +0.2)        +2.3 / +0.2   (z +1.7 / +0.2)
+    0.06, 120      +2.2 / −0.7   (z +0.6 / −0.2)        +4.9 / +4.5   (z +0.9 / +2.3)
+    0.14,  40      +2.6 / −0.0                          +1.6 / −1.4   (z +0.4 / −0.1)
+    0.05,  80      +2.6 / −0.6   (z +0.5 / −0.2)        −7.1 / −14.5  (z −0.3 / −0.3)   miss
+    0.12,  90      +1.7 / −1.6   (z +0.5 / −0.4)        +3.3 / +4.3   (z +0.6 / +1.7)
+    0.09, 150      −7.5 / −9.5   miss                   +2.0 / −0.2   (z +0.3 / −0.0)
+    0.16, 110      +3.2 / −0.4   (z +1.3 / −0.2)        +3.2 / −0.4   (z +1.3 / −0.2)
+    0.085, 75      +3.1 / +0.4   (z +0.9 / +0.1)        +3.1 / +0.4   (z +0.9 / +0.1)
+    0.11,  30      −0.7 / +3.9   (z −0.0 / +0.0)        +2.8 / −1.0   (z +0.2 / −0.0)
+    0.07,  50      −9.5 / −15.8  (z −0.6 / −0.6) miss   −6.2 / −17.5  (z −0.9 / −1.3)   miss
+    0.13, 160      +37 / +24     (z +1.6 / +1.5) miss   +9.0 / +7.7   (z +1.5 / +1.0)   miss
+    0.045, 200     +29 / +6.6    (z +2.7 / +2.8) miss   +0.8 / −1.2   (z +0.1 / −0.5)
+
+Within 5 % in both: 8 → 9 of 12; the truth within 2.5 SE: 11 → 12 of 12. The fit losses of the
+misses fell ((0.13, 160) 0.119 → 0.040, (0.07, 50) 0.073 → 0.034); that of (0.05, 80) rose, 0.016 →
+0.024, and (0.12, 90)'s 0.018 → 0.067: the aligned grid chose other LM starts there. The rows of
+(0.12, 90) and (0.14, 40) "before" are the test's figures of that code.
+
+Measured (session 17, at the polish of :func:`fitting.orchestrate.fit`,
 the valley search; this script as it is, one pair per run, float32, 2 vCPUs; error as
 fitted / true − 1, z = error / reported SE, "loss at the truth" with the presets' nuisances; nine
 of the rows were measured with the scan tried below, which found nothing lower on them, so that their

@@ -41,7 +41,7 @@ from .errors import FitError
 from .jacobian import residuals_and_jacobian
 from .problem import FitProblem, loss as point_loss, residuals, simulated_curves, start_values, unknowns, values_of
 from .result import FitResult
-from .search import realigned_candidates, search_candidates, valley_search
+from .search import search_candidates, valley_search
 from .solver import LevenbergMarquardt, final_residuals_and_jacobian, least_squares, solve_message, termination_norm
 
 __all__ = ["fit", "fit_clip", "write_outputs", "is_complete", "NONSTICKY_MAX_STEPS", "NONSTICKY_TOLERANCE", "NONSTICKY_NUISANCES", "OUTPUT_FILES", "DEFAULT_STARTS", "SAME_START",
@@ -244,18 +244,21 @@ def fit(
 
     ``realign`` (with ``search``): values → values with nuisances set anew for them (for a video,
     :func:`fitting.fit_clip` re-aligns the onset to the video's first opening, as it did for the
-    start): applied to each of the search's candidates, and LM runs from the ``starts`` best of the
-    candidates and their realigned points together (two simulations per candidate). Why: the grid
-    varies the saliva parameters at the start's onset, and a stronger glue opens the model later, so
-    the grid's best point can come with an onset frames off, from which LM slides into another basin.
-    Measured on six ``single`` preset videos (``benchmarks/preset_recovery.py``, glue and evaporation
-    error in %, without → with): (0.1, 60) +2.3/−2.5 → −2.0/−8.0; (0.06, 120) +2.9/+0.4 → the same;
-    (0.14, 40) +9.7/+38 → +6.4/+8.4 (the grid's (0.146, 45) came 4 frames late: coarse loss 1.26,
-    realigned 0.085); (0.05, 80) +3.3/+34 and (0.09, 150) −3.3/−10.3 the same; (0.12, 90) +5.4/+17 →
-    +3.0/+0.5. Mean |error| 4.5 → 3.5 % (glue), 17 → 10 % (evaporation). Realigned points *replacing*
-    the grid's lost (0.06, 120) (+8.3 %), and all six as LM starts lost (0.12, 90): an end is refined
-    only within :data:`REFINE_STAGE_RATIO` of the best coarse end, and the coarse loss does not rank
-    the ends as the fine one does.
+    start): applied to every point of the start search before its loss (one simulation more a point,
+    its probe), so that the grid compares the saliva pairs each at its own onset, and LM runs from the
+    ``starts`` best distinct aligned points. Why: the grid varies the saliva parameters at one onset,
+    and a stronger glue opens the model later, so a point of the grid near the truth can come with an
+    onset frames off and a loss above that of a wrong pair. History, measured on ``single`` preset
+    videos (``benchmarks/preset_recovery.py``): realigning only the grid's three best points (their
+    realigned twins as further LM starts; session 14) took the mean |error| of six from 4.5 to 3.5 %
+    (glue) and 17 to 10 % (evaporation). Realigning every grid point (session 19, side by side with
+    that rule on twelve pairs, the polish on): within 5 % in both on 9 of 12 against 8 (passes now:
+    (0.045, 200) +29/+6.6 → +0.8/−1.2, (0.09, 150) −7.5/−9.5 → +2.0/−0.2; lost: (0.05, 80) +2.6/−0.6 →
+    −7.1/−14.5), the truth within 2.5 SE on 12 of 12 against 11 ((0.045, 200): z 2.7 / 2.8), the misses'
+    losses lower ((0.13, 160) 0.119 → 0.040, +37/+24 → +9.0/+7.7 %); the README's TaL window to a lower
+    loss (0.337 against 0.355) whose error bars no longer bound the two (glue ± 140 %, evaporation
+    ± 430 %: one opening does not tell them apart). Cost: the grid's 32 simulations become 64 (its
+    probes); the fits took ~18 % longer.
 
     ``polish``: after the last stage, a pattern search in the plane of the two saliva parameters'
     logs (:func:`~fitting.search.valley_search`, the nuisances held) from the end on the curves
@@ -312,14 +315,8 @@ def fit(
             if progress is True and i % 5 == 0 and i < n:
                 print(f"  start search: {i}/{n} simulations", file=sys.stderr, flush=True)
 
-        found, n_search = search_candidates(coarse, y0, progress=search_progress, start_loss=known, k=starts)
-        if found and realign is not None:
-            def said(values, before, after):
-                if progress is True:
-                    print(f"  realigned: {_brief(values)}  loss {before:.6e} -> {after:.6e}", file=sys.stderr, flush=True)
-
-            found, n_realigned = realigned_candidates(coarse, found, realign, on_each=said)
-            found, n_search = found[:starts], n_search + n_realigned
+        found, n_search = search_candidates(coarse, y0, progress=search_progress, start_loss=known, k=starts,
+                                            realign=realign)
         if found:
             candidates = found
         if n_search and progress is True:

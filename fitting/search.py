@@ -14,7 +14,7 @@ from jaxlips.lips.parameters import PARAMETER_INFO
 from .errors import FitError
 from .problem import FitProblem, loss as point_loss, residuals, unknowns, values_of
 
-__all__ = ["search_start", "search_candidates", "realigned_candidates", "valley_search", "batched_by_default",
+__all__ = ["search_start", "search_candidates", "valley_search", "batched_by_default",
            "SEARCH_LEVELS", "SEARCHED", "DISTINCT", "VALLEY_SCALES", "VALLEY_RADII", "VALLEY_DIRECTIONS",
            "VALLEY_MARGIN", "VALLEY_MAX_SIMULATIONS", "VALLEY_REACH"]
 
@@ -72,7 +72,7 @@ def search_start(problem: FitProblem, y0, levels=SEARCH_LEVELS, searched=SEARCHE
 
 
 def search_candidates(problem: FitProblem, y0, levels=SEARCH_LEVELS, searched=SEARCHED, *, progress=None,
-                      start_loss=None, batched: bool | None = None, k: int = 1):
+                      start_loss=None, batched: bool | None = None, k: int = 1, realign=None):
     """The best point of nested log grids around θ0: at each level, each searched parameter times
     each factor of the level (all combinations; the others as they are), centred on the best point so
     far. Why: the loss of a sticky mouth is V-shaped around the optimum and not convex far from it —
@@ -92,6 +92,11 @@ def search_candidates(problem: FitProblem, y0, levels=SEARCH_LEVELS, searched=SE
     ``k``: how many candidates to return — the best points of all those run, each differing from
     every better one by at least :data:`DISTINCT` in some searched log value (starts for LM in
     different basins: the loss has local minima where LM stops, see :func:`fitting.orchestrate.fit`).
+    ``realign`` (natural values → values, e.g. the onset re-aligned to a video's first opening: see
+    :func:`fitting.orchestrate.fit`): each grid point is
+    set anew by it before its loss (one simulation more a point: the realignment's probe), so that
+    the grid compares the saliva pairs each at its own onset; a point it refuses is run as it is.
+
     Returns ([(unknowns, loss), …] best first, number of simulations).
     """
     n_best = int(k)
@@ -108,12 +113,24 @@ def search_candidates(problem: FitProblem, y0, levels=SEARCH_LEVELS, searched=SE
         logs = np.log(np.asarray(factors, dtype=np.float64))
         grids_per_level.append(np.meshgrid(*([logs] * len(idx)), indexing="ij"))
     n_total = sum(g[0].size for g in grids_per_level) - len(levels) + (start_loss is None)  # known centres
+    if realign is not None:  # and a probe a point
+        n_total = 2 * n_total - (start_loss is None)
     for grids in grids_per_level:
         pts = np.repeat(best[None], grids[0].size, axis=0)
         for g, i in zip(grids, idx):
             pts[:, i] += g.ravel()
         if best_loss is not None:  # the centre is known already
             pts = pts[np.any(np.abs(pts - best[None]) > 1e-12, axis=1)]
+        if realign is not None:
+            for j in range(len(pts)):
+                try:
+                    moved = unknowns(problem, realign(values_of(unravel(jnp.asarray(pts[j], theta0.dtype)))),
+                                     theta0.dtype)
+                except FitError:
+                    continue
+                finally:
+                    n_sims += 1
+                pts[j] = np.asarray(ravel_pytree(moved)[0], np.float64)
         losses = np.empty(len(pts))
         if batched:
             stacked = jax.vmap(unravel)(jnp.asarray(pts, theta0.dtype))
@@ -138,30 +155,6 @@ def search_candidates(problem: FitProblem, y0, levels=SEARCH_LEVELS, searched=SE
         if all(np.max(np.abs(pt[idx] - c[idx])) >= DISTINCT for c, _ in chosen):
             chosen.append((pt, loss))
     return [(unravel(jnp.asarray(pt, theta0.dtype)), loss) for pt, loss in chosen], n_sims
-
-
-def realigned_candidates(problem: FitProblem, candidates, realign, *, on_each=None):
-    """The candidates [(unknowns, loss)] of :func:`search_candidates` and, for each, its point with
-    the nuisances set anew by ``realign`` (natural values → values, e.g. the onset re-aligned to the
-    video's first opening) and that point's loss: all together, best first (see
-    :func:`fitting.orchestrate.fit`'s ``realign`` for why). A candidate that ``realign`` refuses
-    (:class:`~fitting.errors.FitError`) or whose realigned point is not finite comes alone.
-    ``on_each(values, loss, realigned loss)`` is called per realigned point. Returns (the list, the
-    number of simulations: two per realigned point, its probe and its loss)."""
-    out, n = [], 0
-    for y, loss in candidates:
-        out.append((y, loss))
-        try:
-            moved = unknowns(problem, realign(values_of(y)), jax.tree_util.tree_leaves(y)[0].dtype)
-        except FitError:
-            continue
-        new = point_loss(moved, problem)
-        n += 2
-        if on_each is not None:
-            on_each(values_of(moved), loss, new)
-        if np.isfinite(new):
-            out.append((moved, new))
-    return sorted(out, key=lambda e: e[1]), n
 
 
 def valley_search(problem: FitProblem, y, loss: float, scales=None, *, radii=VALLEY_RADII,

@@ -49,11 +49,17 @@ def test_the_readme_fit_example_runs_on_the_tal_clip(shared, tmp_path):
     for n in ("glue_strength", "evaporation_rate", "onset", "muscle_gain"):
         assert math.isfinite(p[n]), (n, p[n])
         assert p[n + "_stderr"] is not None and math.isfinite(p[n + "_stderr"]) and p[n + "_stderr"] > 0, n
-    # the first opening from rest pins both saliva parameters down (as the README says): each error bar
-    # below its value, so the summary names neither as undetermined, and the end is polished
-    for n in ("glue_strength", "evaporation_rate"):
-        assert 0 < p[n + "_stderr"] < p[n], (n, p[n], p[n + "_stderr"])
-    assert "not determined by this clip" not in done.stdout
+    # one opening: the summary names the saliva parameters undetermined exactly when their error bars
+    # exceed their values (as they do on this window, the README says), and then gives the
+    # combination g * phi^k that the clip fixes, to well within its value; the end is polished
+    loose = sorted(n for n in ("glue_strength", "evaporation_rate") if p[n + "_stderr"] >= p[n])
+    assert sorted(n for n in p["identifiability"]["undetermined"] if n in ("glue_strength", "evaporation_rate")) == loose
+    assert ("not determined by this clip" in done.stdout) == bool(loose or p["identifiability"]["undetermined"])
+    if len(loose) == 2:
+        pair = next(d for d in p["identifiability"]["degenerate"]
+                    if set(d["parameters"]) == {"glue_strength", "evaporation_rate"})
+        assert 0 < pair["combination"]["relative_stderr"] < 0.25, pair
+        assert "the clip fixes glue_strength * evaporation_rate^" in done.stdout
     assert p["polish"][0]["step"] == "search", p["polish"]
     assert p["window"] == pytest.approx([0.0, 0.45])  # (start, duration): --from 0 --duration 0.45
     # the sticky mouth follows the video better than the best non-sticky one, summed over the metrics

@@ -30,8 +30,9 @@ import pytest
 
 #: (glue strength, evaporation rate /s): both away from the defaults (0.08, 0 /s), one stronger and
 #: drying fast, one stronger still and drying slowly. Measured (``benchmarks/preset_recovery.py``, the
-#: same commands): 0.1220 ± 0.0042 (+1.7 %, z +0.5), 88.6 ± 3.4 /s (−1.6 %, z −0.4); (0.14, 40):
-#: +2.6 % (z +0.5), 0.0 %.
+#: same commands, one XLA thread as here): 0.124 ± 0.0062 (+3.3 %, z +0.6), 93.8 ± 2.3 /s (+4.3 %,
+#: z +1.7); (0.14, 40): 0.1422 ± 0.0061 (+1.6 %, z +0.4), 39.5 ± 5.5 /s (−1.4 %, z −0.1). Before the
+#: search aligned every grid point's onset: +1.7 / −1.6 % and +2.6 / −0.0 %.
 PAIRS = ((0.12, 90.0), (0.14, 40.0))
 
 

@@ -3,6 +3,7 @@ its candidates for several LM runs are the best distinct points."""
 
 from __future__ import annotations
 
+import jax
 import numpy as np
 
 import fitting
@@ -52,34 +53,30 @@ def test_candidates_are_the_best_distinct_points(problem):
     np.testing.assert_allclose(0.5 * np.sum(r**2), found[2][1], rtol=1e-4)
 
 
-def test_realigned_candidates_come_with_the_grid_s_best_first(problem):
-    """Each candidate, and its point as ``realign`` sets it (here: the evaporation rate to the clip's
-    true 100 /s), with that point's own loss, all sorted by loss; a candidate that ``realign`` refuses
-    comes alone."""
+def test_the_search_realigns_every_grid_point_before_its_loss(problem):
+    """``realign`` (here: the evaporation rate set to 100 /s where the glue is at most 0.12, refused
+    above) moves each grid point before its loss, one probe a point counted as a simulation; a
+    refused point runs as it is, and points realigned onto one another are one candidate."""
     from fitting import FitError
-    from fitting.search import realigned_candidates
 
     y0 = fitting.unknowns(problem, {"glue_strength": 0.16, "evaporation_rate": 200.0})
-    found, _ = search_candidates(problem, y0, ((0.5, 1.0),), k=2)
+    calls = []
 
     def realign(values):
-        if values["glue_strength"] > 0.12:  # refuse one of the two
+        calls.append(values)
+        if values["glue_strength"] > 0.12:
             raise FitError("no opening")
         return {**values, "evaporation_rate": 100.0}
 
-    seen = []
-    out, n = realigned_candidates(problem, found, realign, on_each=lambda v, a, b: seen.append((v, a, b)))
-    refused = [c for c in found if fitting.values_of(c[0])["glue_strength"] > 0.12]
-    assert len(refused) == 1 and n == 2 and len(seen) == 1 and len(out) == 3
-    assert [loss for _, loss in out] == sorted(loss for _, loss in out)
-    values = [fitting.values_of(y) for y, _ in out]
-    for y, loss in found:  # every candidate is kept as it was
-        assert fitting.values_of(y) in values
-    moved, moved_loss = next((y, loss) for y, loss in out if fitting.values_of(y)["evaporation_rate"] == pytest.approx(100.0))
-    assert fitting.values_of(moved)["glue_strength"] == pytest.approx(seen[0][0]["glue_strength"])
-    r = np.asarray(fitting.residuals(moved, problem), float)
-    np.testing.assert_allclose(0.5 * np.sum(r**2), moved_loss, rtol=1e-6)
-    assert seen[0][2] == moved_loss
+    found, n = search_candidates(problem, y0, ((0.5, 1.0),), k=4, realign=realign)
+    assert len(calls) == 4 and n == 8  # 4 grid points (glue 0.08, 0.16 x evaporation 100, 200), 4 probes
+    got = sorted((round(v["glue_strength"], 6), round(v["evaporation_rate"], 3))
+                 for v in (fitting.values_of(y) for y, _ in found))
+    # (0.08, 200) realigned onto (0.08, 100): one candidate; the refused (0.16, ·) as they were
+    assert got == [(0.08, 100.0), (0.16, 100.0), (0.16, 200.0)]
+    for y, loss in found:  # each with the loss at its realigned point
+        r = np.asarray(fitting.residuals(y, problem), float)
+        np.testing.assert_allclose(0.5 * np.sum(r**2), loss, rtol=1e-6)
 
 
 def test_valley_search_walks_down_to_the_truth_and_reports_its_loss(problem):
@@ -156,23 +153,29 @@ def test_the_fit_s_polish_takes_levenberg_marquardt_from_what_the_valley_search_
     assert polished.n_residual_evals >= plain.n_residual_evals + 9
 
 
-def test_a_realigned_point_that_did_not_move_is_not_a_second_start(problem, capsys):
-    """``realign`` that keeps every value (as it does for a candidate already aligned with the
-    clip's opening) gives each candidate a twin a round-off away; of the three best points (the best
-    candidate, its twin, the second candidate) LM runs from the two distinct ones, and says so."""
+def test_a_start_a_round_off_from_an_earlier_one_is_not_run_again(problem, capsys):
+    """Of the search's three best points, the first given twice (a round-off apart, as an aligned
+    point realigned onto itself was), LM runs from the two distinct ones, and says so."""
     import fitting.orchestrate as orch
 
     runs = []
-    real = orch.least_squares
+    real_lm, real_search = orch.least_squares, orch.search_candidates
 
     def counted(fn, solver, y0, *args, **kw):
         runs.append(fitting.values_of(y0))
-        return real(fn, solver, y0, *args, **kw)
+        return real_lm(fn, solver, y0, *args, **kw)
+
+    def with_a_twin(*args, **kw):
+        found, n = real_search(*args, **kw)
+        (y, loss), rest = found[0], found[1:]
+        twin = jax.tree_util.tree_map(lambda v: v * (1 + 1e-9), y)
+        return [(y, loss), (twin, loss)] + rest[:1], n
 
     start = {"glue_strength": 0.16, "evaporation_rate": 200.0}
     with pytest.MonkeyPatch.context() as m:
         m.setattr(orch, "least_squares", counted)
-        result = fitting.fit(problem, start, max_steps=1, starts=3, blur=0.0, realign=lambda v: dict(v), progress=True)
+        m.setattr(orch, "search_candidates", with_a_twin)
+        result = fitting.fit(problem, start, max_steps=1, starts=3, blur=0.0, progress=True)
     assert len(runs) == 2 and runs[0] != runs[1]
     ends = result.extra["lm_starts"]
     assert len(ends) == 2 and ends[0]["start"] != ends[1]["start"]
