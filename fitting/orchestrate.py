@@ -93,10 +93,10 @@ def _lm_runs(problem, candidates, solver, max_steps, n_search, progress, history
     minimum) whose loss is still above this factor times the lowest end of the runs before it.
 
     A candidate within :data:`SAME_START` of an earlier one (every unknown) is not run again: LM is
-    deterministic, so its run would repeat the earlier one. Such twins come from the search's
-    candidates and their realigned points (an aligned candidate realigns onto itself) and from runs
-    of a stage that ended at the same point, refined in the next stage: measured on the README's TaL
-    fit, 4 of its 12 LM runs."""
+    deterministic, so its run would repeat the earlier one. Such twins came from the search's
+    candidates and their realigned copies (an aligned candidate realigned onto itself; measured on the
+    README's TaL fit, 4 of its 12 LM runs, with the refine stages' runs of those), and come from runs
+    of a stage that end at the same point, refined in the next stage."""
     runs, tried = [], []
     for k, (y_start, start_loss) in enumerate(candidates):
         flat = np.concatenate([np.ravel(np.asarray(v, np.float64)) for v in jax.tree_util.tree_leaves(y_start)])
@@ -707,7 +707,7 @@ def fit_clip(
     tol = dict(rtol=tolerance, atol=tolerance)
     realign = None
     if "onset" in problem.names and source is not None and not given_onset:
-        def realign(values):  # the search's candidates re-aligned to the video's first opening, as the start
+        def realign(values):  # the search's grid points re-aligned to the video's first opening, as the start
             onset = aligned_onset(problem, values, target)
             if onset < origin:  # the muscles would already pull when the simulation starts at rest
                 raise FitError(f"re-aligned onset {onset:.3f} s is before the simulation's start {origin:.3f} s")
