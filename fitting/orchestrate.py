@@ -258,7 +258,8 @@ def fit(
     losses lower ((0.13, 160) 0.119 → 0.040, +37/+24 → +9.0/+7.7 %); the README's TaL window to a lower
     loss (0.337 against 0.355) whose error bars no longer bound the two (glue ± 140 %, evaporation
     ± 430 %: one opening does not tell them apart). Cost: the grid's 32 simulations become 64 (its
-    probes); the fits took ~18 % longer.
+    probes); side by side on one core each, the (0.12, 90) video's fit took 68.2 s against 48.8 s
+    (173 simulations against 117; the whole command 85.6 against 65.6 s).
 
     ``polish``: after the last stage, a pattern search in the plane of the two saliva parameters'
     logs (:func:`~fitting.search.valley_search`, the nuisances held) from the end on the curves
