@@ -121,16 +121,13 @@ def search_candidates(problem: FitProblem, y0, levels=SEARCH_LEVELS, searched=SE
             pts[:, i] += g.ravel()
         if best_loss is not None:  # the centre is known already
             pts = pts[np.any(np.abs(pts - best[None]) > 1e-12, axis=1)]
-        if realign is not None:
-            for j in range(len(pts)):
-                try:
-                    moved = unknowns(problem, realign(values_of(unravel(jnp.asarray(pts[j], theta0.dtype)))),
-                                     theta0.dtype)
-                except FitError:
-                    continue
-                finally:
-                    n_sims += 1
-                pts[j] = np.asarray(ravel_pytree(moved)[0], np.float64)
+        for j in range(len(pts) if realign is not None else 0):
+            n_sims += 1  # the realignment's probe
+            try:
+                moved = unknowns(problem, realign(values_of(unravel(jnp.asarray(pts[j], theta0.dtype)))), theta0.dtype)
+            except FitError:  # refused: run as it is
+                continue
+            pts[j] = np.asarray(ravel_pytree(moved)[0], np.float64)
         losses = np.empty(len(pts))
         if batched:
             stacked = jax.vmap(unravel)(jnp.asarray(pts, theta0.dtype))
