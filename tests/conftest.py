@@ -25,6 +25,15 @@ if os.environ.get("PYTEST_XDIST_WORKER"):
         os.environ.setdefault(_k, _v)
     if "xla_cpu_multi_thread_eigen" not in os.environ.get("XLA_FLAGS", ""):
         os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false").strip()
+    # ... and each worker on a core of its own (inherited by the processes it starts). XLA's CPU client
+    # sizes its thread pool by the cores the process may use, and with the flag above those threads
+    # still take turns running the simulation's loop: measured, 10 coarse 1 s simulations in one
+    # process took 2.9 s of wall and 5.1 s of CPU unpinned, 2.15 s and 2.15 s pinned to one core; two
+    # such processes side by side, unpinned, slowed each other 1.75x.
+    _cores = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+    _worker = os.environ["PYTEST_XDIST_WORKER"].removeprefix("gw")
+    if len(_cores) > 1 and _worker.isdigit():
+        os.sched_setaffinity(0, {_cores[int(_worker) % len(_cores)]})
 
 import jax  # noqa: E402
 import pytest  # noqa: E402
