@@ -42,12 +42,17 @@ jax.config.update("jax_enable_x64", True)
 
 from jaxlips.shared_data import shared_path  # noqa: E402
 
-#: Modules that take minutes (whole fits), longest first. They are run first, so that with several
-#: workers (pytest-xdist, one module per worker) the short modules fill the other workers meanwhile.
+#: The modules that take longest, longest first (measured: ``pytest --durations=0 -v`` on 2 cores, the
+#: seconds each module's tests took on their worker, session 20: 202, 96, 79, 66, 61, 60, 58, 49, 45, 43,
+#: 40, 40, 36, 36, 28, 26, 26, 25). They are handed out first, one module per worker (pytest-xdist's
+#: loadfile), so the short modules fill in at the end: longest-first list scheduling (on those figures
+#: 544 and 544 s of tests per worker; the earlier list, of the fits only, measured 563 and 525).
 LONG_MODULES = (
-    "test_readme_fit.py", "test_preset_video_fit.py", "test_notebook.py", "test_fitting_recovery.py", "test_problem_fit.py", "test_corpus.py",
-    "test_timestep.py", "test_whole_clip.py", "test_fitting_recovery_weak_glue.py", "test_glue_profile_fit.py",
-    "test_resticking.py",
+    "test_preset_video_fit.py", "test_readme_fit.py", "test_problem_fit.py", "test_notebook.py", "test_corpus.py",
+    "test_saliva_scene.py", "test_timestep.py", "test_search.py", "test_fitting_recovery.py",
+    "test_render_scenarios.py", "test_tled.py", "test_glue_profile_fit.py", "test_whole_clip.py",
+    "test_fitting_recovery_weak_glue.py", "test_resticking.py", "test_niftysim_reference.py", "test_render.py",
+    "test_inner_lip.py",
 )
 
 
