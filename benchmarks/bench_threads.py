@@ -18,6 +18,10 @@ process may use, and two of its threads take turns running the simulation's loop
 process 2.9 s wall / 5.1 s CPU left to XLA, 2.15 / 2.15 s pinned; two side by side 3.3 and 3.5 s
 left, 2.16 and 1.85 s pinned. Paper mesh, 3 runs of 0.2 s: 3.12 s left, 3.47 s pinned (there the second
 thread does work). So the test suite pins each worker (``tests/conftest.py``) and the CLI does not pin.
+
+This script, the same day: coarse, 10 runs of 1 s: one process 2.97 s left / 2.42 s pinned (0.81), two
+side by side 4.07 and 4.01 s left / 2.57 and 2.13 s pinned apart (0.63); paper, 3 runs of 0.2 s: 2.58 /
+2.68 s (1.04), two side by side 4.48 and 4.28 / 3.51 and 3.11 s (0.78).
 """
 
 from __future__ import annotations
