@@ -34,6 +34,9 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from fitting.corpus import WORKER_ENV  # noqa: E402
 
 CHILD = """
 import json, os, sys, time
@@ -56,8 +59,7 @@ print(json.dumps({"wall": time.perf_counter() - t, "cpu": time.process_time() - 
 
 
 def _start(core: int, args) -> subprocess.Popen:
-    env = {**os.environ, "XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false", "OMP_NUM_THREADS": "1",
-           "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    env = {**os.environ, **WORKER_ENV}  # the corpus workers' one-thread settings
     env.pop("JAX_COMPILATION_CACHE_DIR", None)
     return subprocess.Popen([sys.executable, "-c", CHILD, str(core), args.resolution, str(args.duration), str(args.runs)],
                             cwd=ROOT, env=env, stdout=subprocess.PIPE, text=True)
