@@ -33,13 +33,18 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["fit_many", "fit_task", "clip_names", "read_clip_list", "population", "RESULT_COLUMNS", "WORKER_ENV"]
+from jaxlips.xla_flags import ONE_THREAD
+from jaxlips.xla_flags import merged as merged_xla_flags
+
+__all__ = ["fit_many", "fit_task", "worker_environment", "clip_names", "read_clip_list", "population", "RESULT_COLUMNS", "WORKER_ENV"]
 
 #: Environment of each worker process: XLA, OpenMP and BLAS limited to one thread, so that one worker
 #: per core runs one fit per core (measured on this 2-core machine: see the closing note of the corpus issue).
 WORKER_ENV = {
-    # (only --flags: XLA stops reading XLA_FLAGS at a word that is not one, see jaxlips/__init__.py)
-    "XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false",
+    # the YNNPACK workaround and one XLA thread (jaxlips.xla_flags; only --flags: XLA stops reading at a
+    # word that is not one). fit_task puts both in again: the Dask nanny sets this environment after the
+    # worker has imported the parent's main module, and so after jaxlips had put its workaround in.
+    "XLA_FLAGS": merged_xla_flags(None, ONE_THREAD),
     "OMP_NUM_THREADS": "1",
     "OPENBLAS_NUM_THREADS": "1",
     "MKL_NUM_THREADS": "1",
@@ -122,6 +127,23 @@ def _row_of(doc: dict, clip: str, name: str, status: str) -> dict:
 FAILED = "failed.json"
 
 
+def worker_environment() -> dict[str, str]:
+    """Put :data:`WORKER_ENV` into this process's environment where it is not set (a worker started
+    by hand), with the YNNPACK workaround and one XLA thread merged into whatever ``XLA_FLAGS`` it has;
+    returns the resulting ``XLA_FLAGS`` and thread limits. Effective only before JAX starts its backend
+    (a fresh worker's first clip).
+
+    Why the merge: a ``LocalCluster``'s nanny sets the worker's environment after the worker process
+    has imported the parent's main module (``jaxlips fit-many`` imports jaxlips, which had put the
+    workaround into ``XLA_FLAGS``), so ``env=`` replaces the flags jaxlips set. Measured, a coarse 0.6 s
+    clip of one LM step: 25.6 s in such a worker, 20.6 s in a process without the workaround, 12.2 s
+    with it."""
+    for k, v in WORKER_ENV.items():
+        os.environ.setdefault(k, v)
+    os.environ["XLA_FLAGS"] = merged_xla_flags(os.environ.get("XLA_FLAGS"), ONE_THREAD)
+    return {k: os.environ[k] for k in ("XLA_FLAGS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
+
+
 def fit_task(clip: str, out: str, options: dict) -> dict:
     """Fit one clip into ``out`` (a worker's task); returns its row of ``results.csv``. A clip that
     fails gives a row with ``status = "failed"`` and the one-line error (also written to
@@ -131,8 +153,7 @@ def fit_task(clip: str, out: str, options: dict) -> dict:
     Each fit compiles its own simulations; the worker's compiled code is dropped after the clip
     (``jax.clear_caches``): without that a worker's memory grew by ~0.1 GB per clip (measured: two
     workers at 3.4 and 2.8 GB after ~35 clips each, then an LLVM "Cannot allocate memory")."""
-    for k, v in WORKER_ENV.items():  # a worker started by hand: effective if jax is not imported yet
-        os.environ.setdefault(k, v)
+    worker_environment()
     # compiled simulations shared by the corpus' worker processes (on one file system)
     os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(Path(out).parent / ".xla-cache"))
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")

@@ -25,17 +25,15 @@ Importing jaxlips turns off one XLA CPU fusion (``--xla_cpu_experimental_ynn_fus
 unless ``XLA_FLAGS`` already sets that option: in jax 0.10 the YNNPACK reduce fusion returns wrong
 float32 results for multiply-then-reduce over a middle axis on large arrays (measured here: errors of
 order 1 at 25,600 elements). It only takes effect if jaxlips is imported before JAX starts its CPU
-backend; the solver's kernels avoid that pattern either way. The option goes first: XLA stops
-reading ``XLA_FLAGS`` at a word that is not a ``--flag`` (measured: with
-``XLA_FLAGS="--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"`` an option appended
-after it was ignored, and the paper mesh's float32 simulations went to NaN).
+backend; the solver's kernels avoid that pattern either way. The option goes first, see
+:mod:`jaxlips.xla_flags` (whose ``merged`` puts it into a worker's own flags).
 """
 
 import os as _os
 
-_YNN_FLAG = "--xla_cpu_experimental_ynn_fusion_type=-reduce"
-if "xla_cpu_experimental_ynn_fusion_type" not in _os.environ.get("XLA_FLAGS", ""):
-    _os.environ["XLA_FLAGS"] = (_YNN_FLAG + " " + _os.environ.get("XLA_FLAGS", "")).strip()
+from .xla_flags import merged as _merged_xla_flags  # noqa: E402
+
+_os.environ["XLA_FLAGS"] = _merged_xla_flags(_os.environ.get("XLA_FLAGS"))
 
 from .errors import JaxlipsError as JaxlipsError  # noqa: E402
 from .errors import MeshError as MeshError  # noqa: E402

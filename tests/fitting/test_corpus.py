@@ -50,6 +50,48 @@ def client(tmp_path_factory):
     cluster.close()
 
 
+def test_xla_flags_merge_keeps_a_users_own_value():
+    from jaxlips.xla_flags import ONE_THREAD, YNN_REDUCE_OFF, merged
+
+    assert merged(None, ONE_THREAD) == f"{YNN_REDUCE_OFF} {ONE_THREAD}"
+    assert merged("--xla_cpu_multi_thread_eigen=true", ONE_THREAD) == f"{YNN_REDUCE_OFF} --xla_cpu_multi_thread_eigen=true"
+    assert merged("--xla_cpu_experimental_ynn_fusion_type=none", ONE_THREAD) == (
+        f"{ONE_THREAD} --xla_cpu_experimental_ynn_fusion_type=none")
+    assert merged(merged(None, ONE_THREAD), ONE_THREAD) == merged(None, ONE_THREAD)  # idempotent
+
+
+def test_a_local_worker_started_by_a_jaxlips_main_keeps_the_fusion_workaround(tmp_path):
+    """Regression: the Dask nanny sets a worker's environment after the worker process has imported
+    the parent's main module; ``jaxlips fit-many``'s imports jaxlips, which had put the YNNPACK
+    workaround into XLA_FLAGS, and the nanny's ``env=WORKER_ENV`` replaced it (the workers then ran
+    without it: a coarse clip's fit 25.6 s against 12.5 s, and float32 wrong on large meshes). A task
+    must see both options, before and after :func:`fitting.corpus.worker_environment`."""
+    import json
+    import subprocess
+    import sys
+
+    from jaxlips.xla_flags import ONE_THREAD, YNN_REDUCE_OFF
+
+    script = tmp_path / "main.py"  # a main module of its own: a worker process imports it, as fit-many's
+    script.write_text(
+        "import json, os\n"
+        "import jaxlips  # noqa: F401  (as the jaxlips command's main module does)\n"
+        "from fitting.corpus import WORKER_ENV, worker_environment\n"
+        "def flags():\n"
+        "    return os.environ['XLA_FLAGS']\n"
+        "if __name__ == '__main__':\n"
+        "    from dask.distributed import Client, LocalCluster\n"
+        "    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, env=WORKER_ENV,\n"
+        "                      dashboard_address=None) as cluster, Client(cluster) as c:\n"
+        "        print(json.dumps([c.submit(flags, pure=False).result(),\n"
+        "                          c.submit(worker_environment, pure=False).result()['XLA_FLAGS']]))\n"
+    )
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr[-2000:]
+    for flags in json.loads(done.stdout.strip().splitlines()[-1]):
+        assert flags.split()[:2] == [YNN_REDUCE_OFF, ONE_THREAD], flags
+
+
 def _csv_rows(path):
     with open(path, newline="") as fh:
         return list(csv.DictReader(fh))
