@@ -31,7 +31,13 @@ Per frame and column ``x``:
    ``(hue - skin) / (lip - skin)`` at least ``1 - HUE_FRAC``): teeth, a grey inner mouth and
    skin are not lip;
 3. the inner edge of each lip is where, walking out from the seed, the first run of ``RUN`` W of
-   lip pixels starts; the gap is ``bottom - top - rest_gaps``;
+   lip pixels starts; the gap is ``bottom - top - rest_gaps``. Grey video, upper teeth as grey
+   as the lips (the walk stops at their lower edge): in a column that is open by contrast (step
+   4), the darkest row ``TEETH_MIN`` - ``TEETH_MAX`` W above the top is the upper edge instead
+   when it is ``TEETH_BELOW`` levels darker than the rest upper lip and the rows between (the
+   teeth) are ``TEETH_GAIN`` levels brighter than the rest upper lip and ``TEETH_DIP`` brighter
+   than it, over at least ``TEETH_RUN`` W of columns (the dark line where the lip meets the
+   teeth; shorter stretches are lip texture) (:func:`_past_teeth`);
 4. a column is *clearly open* when the seed is ``MIN_CONTRAST`` darker than both lips (colour:
    or at least ``HUE_ROWS`` W of the gap has a hue well below the lips', teeth; a one-pixel white
    saliva strand is not), a lip was found on both sides and the gap is at least ``MIN_GAP`` W plus
@@ -40,7 +46,11 @@ Per frame and column ``x``:
    narrower than ``MIN_RUN`` W or than ``TALL`` times their gap are dropped (stubble, specks);
 5. each clearly open stretch runs on sideways while the gap is at least ``WEAK_GAP`` px (the
    tapering ends, towards the corners); closed holes of up to ``HOLE`` W inside an opening are
-   filled, and the edges median-filtered across columns.
+   filled; within ``CORNER`` W of either side an opening is the tapering end of the one further
+   in: open only where every column from ``CORNER`` W in to it is open, and no taller than the
+   columns between (a shadow beside a corner, or a walk that runs off into the cheek, made a
+   blob or a spur there that set the opening's height) (:func:`_corner_envelope`); the edges are
+   median-filtered across columns.
 
 The open columns' intervals, less ``REST_TAKE`` of the rest gap (half from each edge), form the
 opening mask, measured like the threshold's mask (top-level
@@ -55,15 +65,35 @@ largest opening against the labelled largest aperture, both over the labelled mo
 candidate                                               median|e|   p90|e|   bias   open/closed
 =====================================================  ==========  =======  =====  ==========
 dark threshold (the paper's, automatic)                 0.116       0.231    -0.12  0.60
-this rule                                               0.028       0.139    -0.00  0.88
+this rule                                               0.022       0.129    -0.00  0.88
+without the teeth and corner rules (steps 3, 5)         0.028       0.139    -0.00  0.88
 first walk (fixed rest gap, ALPHA 0.5, no hysteresis)   0.044       0.144    -0.03  0.87
 per-column shift of the rest lips' profile (NCC)        0.050       0.21     +0.00  0.82
 strongest vertical gradients around the seed            0.060       0.17     +0.01  0.76
 =====================================================  ==========  =======  =====  ==========
 
-(The last two were prototypes outside the pipeline, not kept.) Variants of this rule measured
-with ``--box auto`` on the same frames and not kept (``benchmarks/bench_analysis.py --labels``
-with the change in place; the baseline is the next paragraph's):
+(The last two were prototypes outside the pipeline, not kept.) The teeth rule alone: 0.024 /
+0.131 (auto box 0.021 / 0.097), the corner rule alone: 0.024 / 0.140 (0.021 / 0.096); both: 0.022 / 0.129
+(auto box 0.020 / 0.089, frames off by more than 0.05 W 44 -> 40; 061_aud median 0.047 -> 0.006,
+057_aud 0.033 -> 0.020, 063_aud p90 0.164 -> 0.095; open/closed 0.897 -> 0.884: two frames
+that were open only by a corner blob, 082_aud f123 and 018_xaud f391, 0.015 W, now closed).
+``CORNER`` 0.10 / 0.15 / 0.20 (without the teeth rule): frames over 0.05 W (auto box) 43 / 42 /
+42; ``TEETH_DIP`` 6 / 8 / 12 and ``TEETH_RUN`` 0.05 / 0.08 (with ``TEETH_BELOW`` 0) move the
+figures by at most 0.001 (median) and 0.004 (p90); without ``TEETH_RUN`` (single columns) the
+rule overshoots up to the lip's outer border: auto box p90 0.094 -> 0.109 with ``TEETH_GAIN`` 0.
+Variants measured with the teeth and corner rules and not kept:
+
+* the same rule for lower teeth (the darkest row below the bottom edge): auto box 0.021 / 0.102,
+  open/closed 0.870 (the lower lip's own shading is taken for the teeth's edge);
+* the rest gap from the half of the rest frames whose middle is most closed (the calibration's
+  rest tenth holds frames a little open, 006_xaud, 057_aud): auto box p90 0.093, but the TaL
+  close-up's rest frames 9 and 126 open (0.08 W), also with the closest 60 or 75 %;
+* the edges cut of spikes narrower than 0.03 / 0.05 / 0.08 W (a grey opening of each edge):
+  auto box median 0.024 / 0.025 / 0.029 (real openings cut short).
+
+Variants of this rule measured with ``--box auto`` before the teeth and corner rules and not
+kept (``benchmarks/bench_analysis.py --labels`` with the change in place; baseline median 0.021,
+p90 0.100, open/closed 0.90):
 
 * rest frames chosen again by this walk's own gap (the smallest median gap of the calibration
   window): open/closed 0.90 -> 0.93 (missed openings 10 -> 3), but median 0.021 -> 0.023, 3 of
@@ -83,20 +113,23 @@ with the change in place; the baseline is the next paragraph's):
   0.05 W, median 0.021 -> 0.025; ``TEETH`` 25 -> 15 / 8 / 0 levels: p90 0.10 -> 0.11 / 0.16 /
   0.22; the edges' median across columns over 0.04-0.1 W instead of 3-5 px: p90 0.11.
 
-Where the error is: against the 285 open label points (aperture >= 0.05 W) the walk's upper
+Where the error was, before the teeth and corner rules: against the 285 open label points (aperture >= 0.05 W) the walk's upper
 edge (before the rest gap is taken off) is median 0.006 W too low but a quarter of them 0.047 W
 or more, on teeth or a tongue as grey as the lips (at the label points 0.08 W or more open, 29 %
 of the pixels between the labelled edges lie within 10 grey levels of the two lips' levels); its
 lower edge median 0.011 W too low (our bottom is below the label's), a tenth 0.06 W too high. The 44 frames off by more than 0.05 W (28 under, 16
 over) are spread over 19 of the 20 clips (at most 7, 082_aud, whose mouth never closes): no
 single rule of this walk moves them. With ``--box auto`` (its
-close-up corners, :mod:`analysis.autobox`): median 0.021, p90 0.100, bias -0.00, open/closed
-0.90; per clip in ``benchmarks/bench_analysis.py --labels``. Short of issue 11's targets
-(median 0.02, p90 0.05, 95 % agreement): on greyscale close-ups where the teeth are as grey as
-the lips (082_aud, 057_aud, 080_aud) the walk stops at the teeth and the opening is measured
-0.1-0.2 W too low, or missed. GRID (colour, ~45 px mouths), Pearson r of the total area with
+close-up corners, :mod:`analysis.autobox`), now: median 0.020, p90 0.089, bias -0.00,
+open/closed 0.88; per clip in ``benchmarks/bench_analysis.py --labels``. Short of issue 11's
+targets (median 0.02, p90 0.05, 95 % agreement): 082_aud shows its teeth at rest (the rest
+model takes them for the upper lip: 0.09-0.2 W too low, or closed), lower teeth as grey as the
+lips stop the lower walk (055_aud, 082_aud), a thick dark crease or a tilted slit on closed
+frames is measured open (063_aud, 049_aud, 051_aud; the largest opening's height is its
+bounding box's, so a tilt adds to it), and the calibration's rest frames hold frames a little
+open on clips that rarely close (006_xaud with the auto box: openings of 0.1 W missed). GRID (colour, ~45 px mouths), Pearson r of the total area with
 FaceMesh's inner-lip area, auto box / FaceMesh-corner box: 0.91-0.99 / 0.89-0.99 on the ten
-clips other than the moustached swiz3n (0.31 / 0.40), median 0.96 / 0.97 (below 0.9: brbk7n
+clips other than the moustached swiz3n (0.29 / 0.39; 0.31 / 0.40 before the corner rule), median 0.96 / 0.97 (below 0.9: brbk7n
 0.89 with the FaceMesh box); the threshold 0.25-0.79 / 0.29-0.83. Where the darkest pixel of a
 colour column has no lip on both sides (the shadow under the lower lip, or dark lips around
 bright teeth), the least red pixel of the band (teeth) is the seed instead, and a lip there is
@@ -109,6 +142,8 @@ stacked), and :func:`lip_mask` takes a stack of boxes (the pipeline passes ``LIP
 per-call overhead of ~60 small array operations is shared by the stack. GRID end to end with a
 given box, one core: 2,700-2,870 frames/s against 3,700-3,900 for the threshold (1,940 before);
 an 800 px mouth, analysis alone: 1,240-1,270 frames/s (960 before). The masks are the same.
+The teeth and corner rules cost about 8 % of that (the same run, machine loaded by other jobs:
+653 -> 598 frames/s).
 """
 
 from __future__ import annotations
@@ -153,6 +188,13 @@ RUN = 0.03
 MIN_CONTRAST = 10.0
 MIN_GAP = 0.01
 EDGE = 0.03
+CORNER = 0.15
+TEETH_DIP = 8.0
+TEETH_GAIN = 5.0
+TEETH_MIN = 0.02
+TEETH_MAX = 0.12
+TEETH_BELOW = 2.0
+TEETH_RUN = 0.05
 
 
 @dataclass(frozen=True)
@@ -309,6 +351,10 @@ def _prepared(model: LipModel, h: int, w: int) -> dict:
         "min_lip": np.minimum(model.upper, model.lower).astype(np.float32),
         "k": k,
         "low_rows": max(2.0, HUE_ROWS * W),
+        "teeth_j": (max(2, int(round(TEETH_MIN * W))), int(round(TEETH_MAX * W))),
+        "teeth_bright": (model.upper + TEETH_GAIN).astype(np.float32),
+        "teeth_dark": (model.upper - TEETH_BELOW).astype(np.float32),
+        "teeth_run": int(round(TEETH_RUN * W)),
     }
     if model.hue_upper is not None:
         span = np.maximum(1.0, np.minimum(model.hue_upper, model.hue_lower) - model.hue_skin)
@@ -338,7 +384,7 @@ def _prepared(model: LipModel, h: int, w: int) -> dict:
     half = 0.5 * REST_TAKE * rg
     c.update(rg=rg, need=need.astype(np.float32), allowed=allowed, half=half,
              hole=max(1, int(round(HOLE * W))), med_k=5 if W >= 200 else 3,
-             min_run=MIN_RUN * W)
+             min_run=MIN_RUN * W, corner=int(round(CORNER * W)))
     model._cache[(h, w)] = c
     return c
 
@@ -374,6 +420,41 @@ def _edges(run_up: np.ndarray, run_lo: np.ndarray, seed: np.ndarray, c: dict):
     return h - r_up, r_lo, found
 
 
+def _past_teeth(g: np.ndarray, top: np.ndarray, ok: np.ndarray, c: dict) -> np.ndarray:
+    """Grey video: where the upper walk stopped at upper teeth as grey as the lips, the upper
+    lip's inner edge is the dark line between lip and teeth further up. Within ``TEETH_MIN`` -
+    ``TEETH_MAX`` W above the walk's top, the darkest row is the edge when it is at least
+    ``TEETH_BELOW`` levels darker than the rest upper lip and the rows between it and the top
+    (the teeth) are at least ``TEETH_GAIN`` levels brighter than the rest upper lip and
+    ``TEETH_DIP`` brighter than that row, in stretches of at least ``TEETH_RUN`` W of columns
+    (shorter ones are lip texture). ``top``: (n, w) first opening rows; returns the new ones."""
+    n, h, w = g.shape
+    j0, j1 = c["teeth_j"]
+    if j1 <= j0 or not ok.any():
+        return top
+    js = np.arange(1, j1 + 1, dtype=np.int64)
+    rows = top[:, None, :] - js[None, :, None]  # (n, j1, w): the rows above the top, upwards
+    vals = np.take_along_axis(g, np.maximum(rows, 0), axis=1)
+    jv = j0 - 1 + np.argmin(vals[:, j0 - 1 :], axis=1)  # (n, w): the darkest row within the range
+    gv = np.take_along_axis(vals, jv[:, None], axis=1)[:, 0]
+    v = top - js[jv]
+    # the teeth's mean grey: the rows between that row and the top
+    csum = np.cumsum(vals, axis=1, dtype=np.int32)
+    band = np.take_along_axis(csum, (jv - 1)[:, None], axis=1)[:, 0] / np.maximum(1, jv)
+    teeth = ok & (v >= 0) & (band >= c["teeth_bright"]) & (band - gv >= TEETH_DIP)
+    teeth &= gv <= c["teeth_dark"]
+    r = c["teeth_run"]
+    if r > 1:
+        t2 = np.zeros((n, w + 2), bool)
+        t2[:, 1:-1] = teeth
+        f = t2.ravel()
+        a, b = _runs(f)
+        short = (b - a) < r
+        _clear_runs(f, a[short], b[short])
+        teeth = t2[:, 1:-1]
+    return np.where(teeth, v, top)
+
+
 def _as_u8(images: np.ndarray) -> np.ndarray:
     a = np.asarray(images)
     if a.dtype == np.uint8:
@@ -402,6 +483,8 @@ def _columns(g: np.ndarray, model: LipModel, hh: np.ndarray | None):
     if not colour:
         top, bottom, found = _edges(_run_up(lip_up, k), _run_down(lip_lo, k), dark[:, None, :], c)
         seed = dark
+        if TEETH_DIP > 0:
+            top = _past_teeth(g, top, found & (contrast >= MIN_CONTRAST), c)
     else:
         is_lip_hue = hh >= c["hue_lip8"]  # normalised hue (hue - skin) / (lip - skin) >= 1 - HUE_FRAC
         lip_up &= is_lip_hue
@@ -493,6 +576,28 @@ def _median_rows(x: np.ndarray, k: int) -> np.ndarray:
     return np.sort(np.stack([p[:, i : i + w] for i in range(k)]), axis=0)[r]
 
 
+def _corner_envelope(t: np.ndarray, b: np.ndarray, is_open: np.ndarray, e: int):
+    """Within ``e`` columns of either side of the box (the corners) an opening is the tapering
+    end of the one further in: open there only where the columns from ``e`` columns in to it are
+    all open, and no taller than further in (its top held at or below the highest top, its
+    bottom at or above the lowest bottom, of the columns between). A seed in the shadow beside a
+    corner, or a walk that runs off into the cheek, makes a blob or a spur there that would set
+    the opening's height."""
+    n, w = t.shape
+    if e < 1 or 2 * e + 2 > w:
+        return t, b, is_open
+    t, b, is_open = t.copy(), b.copy(), is_open.copy()
+    for sl in (slice(e, None, -1), slice(w - 1 - e, w)):  # from the zone's inner end outwards
+        op = np.logical_and.accumulate(is_open[:, sl], axis=1)
+        tt = np.minimum.accumulate(t[:, sl], axis=1)
+        bb = np.maximum.accumulate(b[:, sl], axis=1)
+        t[:, sl] = np.maximum(t[:, sl], np.concatenate([t[:, sl][:, :1], tt[:, :-1]], axis=1))
+        b[:, sl] = np.maximum(np.minimum(b[:, sl], np.concatenate([b[:, sl][:, :1], bb[:, :-1]], axis=1)),
+                              t[:, sl] + 1)
+        is_open[:, sl] = op
+    return t, b, is_open
+
+
 def lip_mask(grey: np.ndarray, model: LipModel, hue: np.ndarray | None = None) -> np.ndarray:
     """The opening between the lips: (h, w) uint8, 255 inside (module rule); a stack (n, h, w) of
     boxes gives (n, h, w) masks (the same, faster per box)."""
@@ -548,6 +653,8 @@ def lip_mask(grey: np.ndarray, model: LipModel, hue: np.ndarray | None = None) -
     t = np.ceil(top + half)
     b = np.floor(bottom - half)
     b = np.maximum(b, t + 1)  # an open column is at least a pixel high
+    if CORNER > 0:
+        t, b, is_open = _corner_envelope(t, b, is_open, c["corner"])
     k = c["med_k"]
     if w >= k:
         t = np.rint(_median_rows(t.astype(np.float32), k))

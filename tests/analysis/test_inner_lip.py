@@ -24,7 +24,7 @@ LABELLED = ["005_xaud", "006_xaud", "018_xaud", "042_sil", "043_sil", "048_aud",
             "065_aud", "076_aud", "080_aud", "082_aud"]
 FACEMESH = ["bbaf2n", "bbbm2p", "brbk7n", "lbax4n", "lwbsza", "pbbp4p", "pbib8p", "pwij3p", "sbbbzp",
             "swiz3n", "swwp2s"]
-KNOWN_FAILURE = {"swiz3n": "moustached speaker: r = 0.31 (auto box) and 0.40 (FaceMesh box); the threshold method fails too (-0.28, -0.25)"}
+KNOWN_FAILURE = {"swiz3n": "moustached speaker: r = 0.29 (auto box) and 0.39 (FaceMesh box); the threshold method fails too (-0.28, -0.25)"}
 
 
 def read_rows(path):
@@ -95,6 +95,73 @@ def test_lips_touching_in_the_middle_are_two_openings():
     assert c.count[-2] == 1 and c.count[-1] == 2
 
 
+# ---------------------------------------------------------------- drawn grey mouths: teeth as grey as the lips, a shadow beside a corner
+
+
+G_SKIN, G_LIP, G_CREASE, G_CAVITY, G_TEETH, G_RIM = 150, 100, 60, 40, 112, 70
+
+
+def drawn_grey(w, n_rest, gaps, teeth=True, blob=False):
+    """Grey frames (equal channels) of a drawn mouth ``w`` px wide: ``n_rest`` closed, then one
+    frame per opening half-height in ``gaps`` (px). ``teeth``: the upper third of the opening is
+    upper teeth as grey as the lips, under a dark rim (the lip's inner edge); ``blob``: the open
+    frames are closed instead, with a dark shadow just inside the left corner."""
+    from analysis.roi import Box
+
+    h = int(0.9 * w)
+    pad = w // 5
+    box = Box(pad, pad, w, h)
+    cx, cy = pad + w // 2, pad + int(0.35 * w)
+    frames, heights = [], []
+    for i in range(n_rest + len(gaps)):
+        img = np.full((h + 2 * pad, w + 2 * pad), G_SKIN, np.uint8)
+        cv2.ellipse(img, (cx, cy), (w // 2 - 1, int(0.18 * w)), 0, 0, 360, G_LIP, -1)
+        if i < n_rest or blob:
+            cv2.line(img, (cx - w // 2 + 4, cy), (cx + w // 2 - 4, cy), G_CREASE, 1)
+            if i >= n_rest:
+                x0 = pad + int(0.05 * w)
+                cv2.rectangle(img, (x0, cy - int(0.04 * w)), (x0 + int(0.06 * w), cy + int(0.04 * w)), G_CAVITY, -1)
+            heights.append(0.0)
+        else:
+            g = gaps[i - n_rest]
+            m = np.zeros(img.shape, np.uint8)
+            cv2.ellipse(m, (cx, cy), (int(0.35 * w), g), 0, 0, 360, 255, -1)
+            img[m > 0] = G_CAVITY
+            if teeth:
+                rows = np.arange(img.shape[0])[:, None]
+                img[(m > 0) & (rows < cy - g // 3)] = G_TEETH
+                k = 2 * max(2, round(0.01 * w)) + 1  # a rim 2 work px thick
+                rim = (m > 0) & ~(cv2.erode(m, np.ones((k, 1), np.uint8)) > 0) & (rows < cy)
+                img[rim] = G_RIM
+            ys = np.nonzero(m.any(axis=1))[0]
+            heights.append((ys.max() - ys.min() + 1) / w)
+        frames.append(cv2.cvtColor(img, cv2.COLOR_GRAY2BGR))
+    return frames, box, heights
+
+
+@pytest.mark.parametrize("w", [120, 200, 400])
+def test_drawn_grey_teeth_count_as_opening(w):
+    """Grey video, upper teeth as grey as the lips under a dark rim: the opening runs from the
+    rim to the lower lip, teeth included (before the teeth rule, the walk stopped at the teeth's
+    lower edge: 0.03-0.04 W short at the wider opening)."""
+    gaps = [int(0.08 * w), int(0.11 * w)]
+    frames, box, heights = drawn_grey(w, 8, gaps)
+    c = extract(frames, box=box, fps=60, method="lips")
+    assert (c.count[:8] == 0).all()
+    assert (c.count[8:] >= 1).all(), c.count
+    for i, ref in enumerate(heights[8:]):
+        assert abs(c.height[8 + i] - ref) <= 0.02, (w, c.height[8 + i], ref)  # measured <= 0.008
+
+
+@pytest.mark.parametrize("w", [120, 200])
+def test_drawn_grey_shadow_beside_a_corner_is_not_an_opening(w):
+    """A dark shadow just inside a corner of a closed mouth, not joined to an opening further in,
+    is not an opening (before the corner rule it was one, 0.08 W tall)."""
+    frames, box, _ = drawn_grey(w, 8, [0, 0], blob=True)
+    c = extract(frames, box=box, fps=60, method="lips")
+    assert (c.count == 0).all(), c.count
+
+
 # ---------------------------------------------------------------- tal80dlc: hand labels, time stamps
 
 
@@ -137,10 +204,24 @@ def test_tal80dlc_heights_against_hand_labels(tal80dlc):
     print(f"lips: median |e| {np.median(e):.4f} p90 {np.percentile(e, 90):.4f} agree {agree.mean():.3f}; "
           f"threshold: {np.median(e_thr):.4f} {np.percentile(e_thr, 90):.4f} {agree_thr.mean():.3f}")
     assert len(e) >= 140
-    # measured: lips 0.028 / 0.139 / 0.884, threshold 0.116 / 0.231 / 0.603 (issue 11's targets:
-    # 0.02 / 0.05 / 0.95, not reached: teeth as grey as the lips stop the walk, see inner_lip)
-    assert np.median(e) <= 0.032 and np.percentile(e, 90) <= 0.15 and agree.mean() >= 0.87
+    # measured: lips 0.022 / 0.129 / 0.884 (before the corner and teeth rules 0.028 / 0.139 /
+    # 0.884), threshold 0.116 / 0.231 / 0.603 (issue 11's targets: 0.02 / 0.05 / 0.95, not
+    # reached: teeth shown at rest, lower teeth as grey as the lips, see inner_lip)
+    assert np.median(e) <= 0.024 and np.percentile(e, 90) <= 0.135 and agree.mean() >= 0.87
     assert np.median(e) < 0.3 * np.median(e_thr) and agree.mean() > agree_thr.mean() + 0.25
+
+
+def test_tal80dlc_heights_with_the_auto_box(tal80dlc):
+    """The same with ``--box auto`` (the product's default), method lips."""
+    curves = {}
+    for name, (rows, frames, c) in tal80dlc.items():
+        if "auto" not in c:
+            c["auto"] = extract(frames, box="auto", method="lips")
+        curves[name] = (rows, None, {"lips": c["auto"]})
+    e, agree = label_errors(curves, "lips")
+    print(f"lips, auto box: median |e| {np.median(e):.4f} p90 {np.percentile(e, 90):.4f} agree {agree.mean():.3f}")
+    # measured 0.020 / 0.089 / 0.884 (before the corner and teeth rules 0.021 / 0.100 / 0.897)
+    assert np.median(e) <= 0.021 and np.percentile(e, 90) <= 0.095 and agree.mean() >= 0.87
 
 
 def test_tal80dlc_auto_box_is_on_the_mouth(tal80dlc):
