@@ -42,17 +42,32 @@ jax.config.update("jax_enable_x64", True)
 
 from jaxlips.shared_data import shared_path  # noqa: E402
 
-#: The modules that take longest, longest first (measured: ``pytest --durations=0 -v`` on 2 cores, the
-#: seconds each module's tests took on their worker, session 20: 202, 96, 79, 66, 61, 60, 58, 49, 45, 43,
-#: 40, 40, 36, 36, 28, 26, 26, 25). They are handed out first, one module per worker (pytest-xdist's
-#: loadfile), so the short modules fill in at the end: longest-first list scheduling (on those figures
-#: 544 and 544 s of tests per worker; the earlier list, of the fits only, measured 563 and 525).
+#: XLA's classic CPU emitters for the programs the tests compile in their own processes (not for the
+#: processes they start). Why: the in-process tests spend most of their time compiling (test_problem_fit:
+#: 57 of its 100 s in XLA), and the classic emitters compile 1.5-2x faster (a float64 residual Jacobian
+#: 12.5 -> 6.3-8.6 s) and run float64 as fast (0.43-0.50 against 0.50-0.54 s), float32 ~30 % slower.
+#: Measured on 7 of the longest in-process modules (90 tests, one process each, side by side on the two
+#: cores, then swapped): 424 and 437 s of CPU with the product's emitters, 341 and 348 s with these.
+#: What a user runs is still tested as it runs: the environment is given back after the backend has read
+#: it, so the commands, the README's and the notebook's fits and the corpus' workers the tests start
+#: compile with the product's emitters, and tests/test_codegen.py checks that the two agree.
+#: ``JAXLIPS_TEST_EMITTERS=product`` runs the in-process tests with the product's emitters too.
+CLASSIC_EMITTERS = "--xla_cpu_use_fusion_emitters=false"
+if os.environ.get("JAXLIPS_TEST_EMITTERS", "classic") == "classic":
+    _flags = os.environ.get("XLA_FLAGS", "")  # with jaxlips' own (imported above)
+    os.environ["XLA_FLAGS"] = f"{_flags} {CLASSIC_EMITTERS}".strip()
+    jax.devices()  # the CPU backend reads XLA_FLAGS now, once
+    os.environ["XLA_FLAGS"] = _flags
+
+#: The modules that take longest, longest first (measured: ``pytest --durations=60`` on 2 cores, the
+#: seconds each module's tests took on their worker, session 21: 197, 102, 69, 64, 59, 53, 51, 43, 37,
+#: 33, 26, 26, 26, 26, 23, 15, 15). They are handed out first, one module per worker (pytest-xdist's
+#: loadfile), so the short modules fill in at the end: longest-first list scheduling.
 LONG_MODULES = (
-    "test_preset_video_fit.py", "test_readme_fit.py", "test_problem_fit.py", "test_notebook.py", "test_corpus.py",
-    "test_saliva_scene.py", "test_timestep.py", "test_search.py", "test_fitting_recovery.py",
-    "test_render_scenarios.py", "test_tled.py", "test_glue_profile_fit.py", "test_whole_clip.py",
-    "test_fitting_recovery_weak_glue.py", "test_resticking.py", "test_niftysim_reference.py", "test_render.py",
-    "test_inner_lip.py",
+    "test_preset_video_fit.py", "test_readme_fit.py", "test_corpus.py", "test_notebook.py", "test_problem_fit.py",
+    "test_search.py", "test_fitting_recovery.py", "test_fitting_recovery_weak_glue.py", "test_saliva_scene.py",
+    "test_timestep.py", "test_glue_profile_fit.py", "test_inner_lip.py", "test_whole_clip.py",
+    "test_render_scenarios.py", "test_codegen.py", "test_render.py", "test_niftysim_reference.py",
 )
 
 
@@ -75,6 +90,12 @@ def _need_shared(*parts: str):
             pytest.fail(msg)
         pytest.skip(msg)
     return path
+
+
+@pytest.fixture
+def in_process_xla_flags():
+    """The XLA option this process's programs compile with and the processes it starts do not."""
+    return CLASSIC_EMITTERS if os.environ.get("JAXLIPS_TEST_EMITTERS", "classic") == "classic" else None
 
 
 @pytest.fixture
