@@ -22,17 +22,26 @@ into the cheek. So the close-up route places each end from the response's own sh
 stretch that stays above ``END_FLOOR`` of the centre's, the steepest rise (fall) of the response
 outside where it first reaches ``END_REACH`` of that side's highest, then inwards to ``END_FRAC``
 of the highest response within ``END_NEAR`` widths (where the lips meet, as the tal80dlc
-labellers mark the corners), moving an end inwards by at most ``END_IN`` expected widths.
-tal80dlc, auto box width against the labelled corner distance on rest frames, 20 clips: 14
-within 5 %, median 3.7 %, max 25 % (the fraction of the centre alone: 3, 12 %, 28 %); the
-constants were chosen over all 20 clips together (with ``END_IN`` at 0.06: 15 within 5 %, but the
-TaL close-up's box 179 px wide, and its rest frame 126, a borderline closing frame, open).
+labellers mark the corners), moving an end inwards by at most ``END_IN`` expected widths. Columns where the band's strongest
+row is off the line's own course (more than ``RIDGE_TOL`` expected widths from the median row over
+``RIDGE_WIN`` widths) count as no line there: along the lips the darkest row moves smoothly, in
+texture beside the mouth (the dark gaps between a beard's hairs) it jumps about, and without this
+the line ran on through a beard to the frame's side (tal80dlc 052, closed frames 27-295 px).
+tal80dlc, auto box width against the labelled corner distance on rest frames, 20 clips: 15
+within 5 %, median 3.8 %, max 18 % (before the texture rule and the rest frames' central region,
+see :mod:`.closeup`: 14, 3.7 %, 25 %; the fraction of the centre alone: 3, 12 %, 28 %); the
+constants were chosen over all 20 clips together. Without ``END_IN`` the ends sit closer to the
+labellers' corners (on the 36 labelled closed frames the left end's median error -3.4 -> -0.7 px;
+box widths 17 within 5 %, median 2.8 %, max 10 %), but an open mouth's end then jumps to a strong
+inner edge (tal80dlc 082, 75 -> 131 px), and the lips method's heights with that box get worse
+(tal80dlc p90 0.089 -> 0.101).
 """
 
 from __future__ import annotations
 
 import cv2
 import numpy as np
+from scipy.ndimage import median_filter
 
 from .common import MouthLine
 
@@ -48,6 +57,8 @@ END_NEAR = 1 / 8
 END_FRAC = 0.8
 END_SIDE = True
 END_IN = 0.04
+RIDGE_TOL = 1 / 60
+RIDGE_WIN = 1 / 20
 
 
 def _trace(
@@ -120,7 +131,13 @@ def _corners(resp: np.ndarray, found: tuple[float, float, float, float], ew: flo
     ``END_NEAR`` widths: the corner (where the lips meet, as a labeller marks it)."""
     hh, ww = resp.shape
     r = int(found[2] - 0.5)
-    band = resp[max(0, r - half) : r + half + 1].max(axis=0)
+    sub = resp[max(0, r - half) : r + half + 1]
+    band = sub.max(axis=0)
+    # a line's darkest row moves smoothly along it; in texture (a beard's hairs) it jumps about
+    row = np.argmax(sub, axis=0).astype(np.float32)
+    win = max(3, int(round(RIDGE_WIN * ew)) | 1)
+    band = np.where(np.abs(row - median_filter(row, size=win, mode="nearest")) <= RIDGE_TOL * ew,
+                    band, 0.0)
     k = max(1, int(round(ew / 40)))
     band = np.convolve(band, np.ones(k) / k, mode="same")
     ref = found[3]
@@ -147,7 +164,8 @@ def _corners(resp: np.ndarray, found: tuple[float, float, float, float], ew: flo
     a = max(0, right - m + 1)
     seg = band[a : right + 1]
     right = a + int(np.flatnonzero(seg >= END_FRAC * seg.max())[-1])
-    # inwards by at most END_IN expected widths (a weak end of the line is not its corner)
+    # inwards by at most END_IN expected widths (a weak end of the line is not its corner; an open
+    # mouth's strong inner edge is not its corner either)
     left = min(left, int(found[0] + END_IN * ew))
     right = max(right, int(found[1] - 1 - END_IN * ew))
     if right <= left:

@@ -220,16 +220,18 @@ def test_tal80dlc_heights_with_the_auto_box(tal80dlc):
         curves[name] = (rows, None, {"lips": c["auto"]})
     e, agree = label_errors(curves, "lips")
     print(f"lips, auto box: median |e| {np.median(e):.4f} p90 {np.percentile(e, 90):.4f} agree {agree.mean():.3f}")
-    # measured 0.020 / 0.089 / 0.884 (before the corner and teeth rules 0.021 / 0.100 / 0.897)
-    assert np.median(e) <= 0.021 and np.percentile(e, 90) <= 0.095 and agree.mean() >= 0.87
+    # measured 0.020 / 0.089 / 0.925 (before the auto box's texture rule and central closedness
+    # region 0.020 / 0.089 / 0.884; before the corner and teeth rules 0.021 / 0.100 / 0.897)
+    assert np.median(e) <= 0.021 and np.percentile(e, 90) <= 0.095 and agree.mean() >= 0.90
 
 
 def test_tal80dlc_auto_box_is_on_the_mouth(tal80dlc):
     """--box auto on the close-ups: on the mouth line, not the jaw against the dark background at
     the frame's bottom edge (where it used to land: 320 px wide boxes); the width against the
-    labelled corner distance on rest frames (measured: 14 of the 20 clips within 5 %, median
-    3.7 %, max 25 %; before the corners came from the line's shape: 3 within 5 %, median 12 %, max
-    28 %; issue 11's target is every clip within 5 %)."""
+    labelled corner distance on rest frames (measured: 15 of the 20 clips within 5 %, median
+    3.8 %, max 18 %; before the texture rule and the central closedness region 14, 3.7 %, 25 %;
+    before the corners came from the line's shape: 3 within 5 %, median 12 %, max 28 %; issue 11's
+    target is every clip within 5 %)."""
     from analysis import auto_box
 
     rel, dy = [], []
@@ -243,7 +245,7 @@ def test_tal80dlc_auto_box_is_on_the_mouth(tal80dlc):
     rel, dy = np.abs(rel), np.array(dy)
     print(f"auto box width |w/W - 1|: median {np.median(rel):.3f} max {rel.max():.3f}; within 5 %: "
           f"{(rel <= 0.05).sum()}/{len(rel)}; row error median {np.median(dy):.3f} W")
-    assert rel.max() <= 0.27 and np.median(rel) <= 0.045 and (rel <= 0.05).sum() >= 14
+    assert rel.max() <= 0.20 and np.median(rel) <= 0.042 and (rel <= 0.05).sum() >= 15
     assert dy.max() <= 0.15
 
 
