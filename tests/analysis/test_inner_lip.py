@@ -38,15 +38,20 @@ def read_rows(path):
 SKIN, LIP, CAVITY, TEETH, CREASE = (150, 175, 215), (90, 80, 190), (25, 20, 40), (225, 230, 235), (60, 50, 100)
 
 
-def drawn(w, n_rest, gaps, teeth=False):
-    """Frames of a drawn mouth ``w`` px wide: ``n_rest`` closed (a thin dark crease), then one
-    frame per opening half-height in ``gaps`` (px); returns frames, box, opening masks."""
+def drawn_layout(w):
+    """The drawn mouths' frame layout for a mouth ``w`` px wide: (box height, padding, box, centre x,
+    mouth line y)."""
     from analysis.roi import Box
 
     h = int(0.9 * w)
     pad = w // 5
-    box = Box(pad, pad, w, h)
-    cx, cy = pad + w // 2, pad + int(0.35 * w)
+    return h, pad, Box(pad, pad, w, h), pad + w // 2, pad + int(0.35 * w)
+
+
+def drawn(w, n_rest, gaps, teeth=False):
+    """Frames of a drawn mouth ``w`` px wide: ``n_rest`` closed (a thin dark crease), then one
+    frame per opening half-height in ``gaps`` (px); returns frames, box, opening masks."""
+    h, pad, box, cx, cy = drawn_layout(w)
     frames, masks = [], []
     for i in range(n_rest + len(gaps)):
         img = np.empty((h + 2 * pad, w + 2 * pad, 3), np.uint8)
@@ -106,12 +111,7 @@ def drawn_grey(w, n_rest, gaps, teeth=True, blob=False):
     frame per opening half-height in ``gaps`` (px). ``teeth``: the upper third of the opening is
     upper teeth as grey as the lips, under a dark rim (the lip's inner edge); ``blob``: the open
     frames are closed instead, with a dark shadow just inside the left corner."""
-    from analysis.roi import Box
-
-    h = int(0.9 * w)
-    pad = w // 5
-    box = Box(pad, pad, w, h)
-    cx, cy = pad + w // 2, pad + int(0.35 * w)
+    h, pad, box, cx, cy = drawn_layout(w)
     frames, heights = [], []
     for i in range(n_rest + len(gaps)):
         img = np.full((h + 2 * pad, w + 2 * pad), G_SKIN, np.uint8)
