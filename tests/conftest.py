@@ -18,13 +18,14 @@ if _OWN_CACHE:
 # Several xdist workers share the cores: each runs XLA, OpenMP and BLAS on one thread, as a corpus worker
 # does (``fitting.corpus.WORKER_ENV``; set before jax starts its backend, inherited by the processes the
 # tests start). Measured on 2 cores, 4 of the longest modules on 2 workers: 191.7 s against 208.4 s.
-# The values are WORKER_ENV's, written here because importing fitting would load numpy's BLAS (which
-# reads its thread count once, at load) before they are set.
+# The thread limits are WORKER_ENV's, written here because importing fitting would load numpy's BLAS
+# (which reads its thread count once, at load) before they are set.
 if os.environ.get("PYTEST_XDIST_WORKER"):
     for _k, _v in (("OMP_NUM_THREADS", "1"), ("OPENBLAS_NUM_THREADS", "1"), ("MKL_NUM_THREADS", "1")):
         os.environ.setdefault(_k, _v)
-    if "xla_cpu_multi_thread_eigen" not in os.environ.get("XLA_FLAGS", ""):
-        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false").strip()
+    from jaxlips.xla_flags import ONE_THREAD, merged  # (imports neither numpy nor jax)
+
+    os.environ["XLA_FLAGS"] = merged(os.environ.get("XLA_FLAGS"), ONE_THREAD)
     # ... and each worker on a core of its own (inherited by the processes it starts). XLA's CPU client
     # sizes its thread pool by the cores the process may use, and with the flag above those threads
     # still take turns running the simulation's loop: measured, 10 coarse 1 s simulations in one
@@ -53,7 +54,8 @@ from jaxlips.shared_data import shared_path  # noqa: E402
 #: compile with the product's emitters, and tests/test_codegen.py checks that the two agree.
 #: ``JAXLIPS_TEST_EMITTERS=product`` runs the in-process tests with the product's emitters too.
 CLASSIC_EMITTERS = "--xla_cpu_use_fusion_emitters=false"
-if os.environ.get("JAXLIPS_TEST_EMITTERS", "classic") == "classic":
+_CLASSIC = os.environ.get("JAXLIPS_TEST_EMITTERS", "classic") == "classic"
+if _CLASSIC:
     _flags = os.environ.get("XLA_FLAGS", "")  # with jaxlips' own (imported above)
     os.environ["XLA_FLAGS"] = f"{_flags} {CLASSIC_EMITTERS}".strip()
     jax.devices()  # the CPU backend reads XLA_FLAGS now, once
@@ -95,7 +97,7 @@ def _need_shared(*parts: str):
 @pytest.fixture
 def in_process_xla_flags():
     """The XLA option this process's programs compile with and the processes it starts do not."""
-    return CLASSIC_EMITTERS if os.environ.get("JAXLIPS_TEST_EMITTERS", "classic") == "classic" else None
+    return CLASSIC_EMITTERS if _CLASSIC else None
 
 
 @pytest.fixture
