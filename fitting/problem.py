@@ -130,7 +130,8 @@ class FitProblem(eqx.Module):
         tau, visible_gap: soft-metric settings (see :func:`jaxlips.render.profile.profile_metrics`).
         work_width: () the target's analysis work width (px) for the measurement model; None: compare
             the soft metrics as they are. insets: (3,) the measurement model's insets (work px) for the
-            target's method and mouth size (:func:`fitting.measurement.inset_px`).
+            target's method and mouth size (:func:`fitting.measurement.inset_px`). gate: (2,) its slit
+            gate (H₀, S) in work px (:func:`fitting.measurement.gate_px`).
         blur: σ (frames) of the coarse stage's smoothing (0: none). smoothness: ω of the activation's
             roughness rows. count_weight: κ of the count rows (0: none). count: (T,) the target's
             number of openings per frame. profile_smoothness: ω of the glue profile's roughness rows.
@@ -147,6 +148,7 @@ class FitProblem(eqx.Module):
     visible_gap: float = eqx.field(static=True, default=VISIBLE_GAP)
     work_width: Array | None = None
     insets: Array | None = None
+    gate: Array | None = None
     blur: Array | float = 0.0
     smoothness: float = eqx.field(static=True, default=0.0)
     count_weight: float = eqx.field(static=True, default=0.0)
@@ -245,6 +247,7 @@ def make_problem(
         # compiles once, not once per clip)
         work_width=jnp.asarray(float(target.work_width), dtype) if measurement else None,
         insets=jnp.asarray(target.insets, dtype) if measurement else None,
+        gate=jnp.asarray(target.gate, dtype) if measurement else None,
         smoothness=float(smoothness),
         blur=jnp.zeros((), dtype),  # an array: the coarse stage's σ is a value of the same program
         count_weight=float(count_weight),
@@ -318,7 +321,7 @@ def simulated_curves(problem: FitProblem, y: LipParameters, *, count: bool = Fal
 
     curves = jax.vmap(metrics)(traj.positions(), traj.damage).T  # (3 or 4, F)
     if problem.work_width is not None:
-        curves = curves.at[:3].set(measured(curves[:3], problem.work_width, problem.insets))
+        curves = curves.at[:3].set(measured(curves[:3], problem.work_width, problem.insets, problem.gate))
     curves = jnp.concatenate([jnp.zeros((len(keys), 1), curves.dtype), curves], axis=1)
     times = jnp.concatenate([jnp.reshape(traj.origin, (1,)).astype(traj.time.dtype), traj.time])
     return times, curves

@@ -9,7 +9,7 @@ import numpy as np
 from analysis import CANONICAL_WIDTH
 
 from .errors import FitError
-from .measurement import inset_px
+from .measurement import gate_px, inset_px
 
 __all__ = ["Target", "FITTED_METRICS"]
 
@@ -31,6 +31,8 @@ class Target:
             :mod:`analysis.segment`); the fit's measurement model works in these pixels.
         insets: (area, width, height) what the analysis loses of an opening, in work pixels, for the
             method and the mouth size the curves were measured with (:func:`fitting.measurement.inset_px`).
+        gate: (H₀, S) work px of the measurement model's slit gate for that method and size
+            (:func:`fitting.measurement.gate_px`): how thin an opening the analysis still sees.
     """
 
     t: np.ndarray
@@ -39,6 +41,7 @@ class Target:
     source: str = ""
     work_width: float = float(CANONICAL_WIDTH)
     insets: tuple[float, float, float] = inset_px(None, None)
+    gate: tuple[float, float] = gate_px(None, None)
 
     @staticmethod
     def from_curves(curves, source: str = "") -> "Target":
@@ -57,9 +60,9 @@ class Target:
                 "(check the box with 'jaxlips extract --overlay', or the threshold)"
             )
         info = getattr(curves, "info", None) or {}
-        insets = inset_px(info.get("method"), getattr(curves, "mouth_width_px", None))
+        method, mouth_px = info.get("method"), getattr(curves, "mouth_width_px", None)
         return Target(t=t - t[0], values=values, count=count, source=source, work_width=_work_width(curves),
-                      insets=insets)
+                      insets=inset_px(method, mouth_px), gate=gate_px(method, mouth_px))
 
     def window(self, start: float = 0.0, duration: float | None = None) -> "Target":
         """The frames with ``start ≤ t ≤ start + duration``, on the clip's clock (times unchanged: the
@@ -73,7 +76,7 @@ class Target:
         if not np.any(count > 0) or values[0].max() <= 0:
             raise FitError(f"{self.source or 'curves'}: no mouth opening in the window [{start:g}, {end:g}] s")
         return Target(t=t, values=values, count=count, source=self.source, work_width=self.work_width,
-                      insets=self.insets)
+                      insets=self.insets, gate=self.gate)
 
     @property
     def start(self) -> float:

@@ -96,7 +96,7 @@ def aligned_onset(problem: FitProblem, values: dict[str, float], target: Target,
     fps = problem.scene.fps
     n = int(round(span * fps)) + 1
     probe = Target(t=np.arange(n) / fps, values=np.full((3, n), 1e-3), count=np.ones(n, int), source="probe",
-                   work_width=target.work_width, insets=target.insets)
+                   work_width=target.work_width, insets=target.insets, gate=target.gate)
     names = tuple(dict.fromkeys(problem.names + ("onset",)))
     p = make_problem(problem.scene, probe, names)
     t, c = simulated_curves(p, unknowns(p, {**problem.scene.parameters(names).values(), **values, "onset": 0.0}))
