@@ -1,11 +1,13 @@
 """Whole-clip fit: the cost of its Jacobian, and a synthetic recovery (run by hand).
 
-    python benchmarks/bench_whole_clip.py [--seconds 3] [--fit] [--out DIR]
+    python benchmarks/bench_whole_clip.py [--seconds 3] [--fit] [--table] [--float64] [--out DIR]
 
-Renders the ``speech`` preset (three syllables, glue 0.08, evaporation 20 /s; ``--seconds`` more than
-3 repeats the syllables), extracts its curves with OpenCV, and on the coarse mesh (float32) times in
-one process, side by side: one forward run of the whole-clip problem and its forward-mode Jacobian
-(every tangent batched), as a ratio. ``--fit``: also the whole-clip fit from a start 2x off in glue
+Renders three syllables (glue 0.08, evaporation 20 /s; ``--seconds`` more than 3 repeats them) driven
+by a smooth rectified spline of the fit's own knots near the ``speech`` preset's a(t) (``--table``:
+the preset's piecewise-linear table itself, which the fit's spline cannot follow exactly), extracts
+its curves with OpenCV, and on the coarse mesh (float32, or ``--float64``) times in one process, side by side: one
+forward run of the whole-clip problem and its forward-mode Jacobian (every tangent batched), as a
+ratio. ``--fit``: also the whole-clip fit from a start 2x off in glue
 strength and evaporation rate (fitting.clip.fit_whole_clip), its recovery, correlation and time;
 ``--out DIR`` writes its params.json, curves.csv and fit.png there.
 """
@@ -33,13 +35,22 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=3.0)
     ap.add_argument("--fit", action="store_true")
+    ap.add_argument("--table", action="store_true")
+    ap.add_argument("--float64", action="store_true")
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
+    if args.float64:
+        jax.config.update("jax_enable_x64", True)
+    import jax.numpy as jnp
+
+    dtype = jnp.float64 if args.float64 else jnp.float32
 
     from fitting.clip import activation_knots, fit_whole_clip, whole_clip_problem
     from fitting.jacobian import residuals_and_jacobian
     from fitting.problem import residuals, unknowns
     from fitting.synthetic import synthetic_video
+    from fitting.target import Target
+    from jaxlips.lips.activation import ActivationCurve, bspline_basis
     from jaxlips.lips.presets import SPEECH_ACTIVATION
 
     times, levels = (np.asarray(a) for a in SPEECH_ACTIVATION)
@@ -47,12 +58,24 @@ def main() -> None:
     t_all = np.concatenate([times[:-1] + r * times[-1] for r in range(reps)] + [[reps * times[-1]]])
     a_all = np.concatenate([levels[:-1]] * reps + [[0.0]])
     truth = {"glue_strength": 0.08, "evaporation_rate": 20.0}
-    sv = synthetic_video(scenario="speech", duration=args.seconds, truth=truth, activation=(t_all, a_all))
-    target, mesh = sv.target, sv.mesh
-    first, h, k = activation_knots(target)
+    fps = 60.0
+    n = int(round(args.seconds * fps)) + 1
+    probe = Target(t=np.arange(n) / fps, values=np.zeros((3, n)), count=np.zeros(n, int), source="probe")
+    first, h, k = activation_knots(probe)  # the knots the fit will place
     knots = first + h * np.arange(k)
-    c = np.interp(knots, t_all, a_all) - 0.05
-    problem = whole_clip_problem("single", mesh, target, fps=sv.fps)
+    if args.table:  # the preset's piecewise-linear syllables: not a curve the fit's spline can follow exactly
+        activation, c = (t_all, a_all), np.interp(knots, t_all, a_all) - 0.05
+    else:  # the fit's own model: a smooth rectified spline near the syllables, rendered as a dense table
+        grid = np.linspace(knots[1], knots[-3], 400)
+        basis = np.asarray(bspline_basis((grid[:, None] - knots[None]) / h))
+        d2 = np.diff(np.eye(k), 2, axis=0)
+        c = np.linalg.solve(basis.T @ basis + 3.0 * d2.T @ d2, basis.T @ (np.interp(grid, t_all, a_all) - 0.05))
+        tt = np.arange(0.0, args.seconds + 0.2, 0.002)
+        activation = (tt, np.asarray(ActivationCurve.rectified_spline(first, h, c)(tt), np.float64))
+    sv = synthetic_video(scenario="speech", duration=args.seconds, truth=truth, activation=activation, fps=fps,
+                         dtype=dtype)
+    target, mesh = sv.target, sv.mesh
+    problem = whole_clip_problem("single", mesh, target, fps=sv.fps, dtype=dtype)
     y = unknowns(problem, {**truth, "activation": c})
     _, t_fwd = _timed(jax.jit(residuals), y, problem)
     _, t_jac = _timed(residuals_and_jacobian, problem, y)
@@ -64,7 +87,7 @@ def main() -> None:
     if args.fit:
         t0 = time.perf_counter()
         start = {k2: 2 * v for k2, v in truth.items()}
-        result, ns, _ = fit_whole_clip(target, mesh, fps=sv.fps, start=start)
+        result, ns, _ = fit_whole_clip(target, mesh, fps=sv.fps, start=start, dtype=dtype)
         wall = time.perf_counter() - t0
         i, j = result.names.index("glue_strength"), result.names.index("evaporation_rate")
         out = {n: {"fitted": result.values[n], "stderr": result.stderr[n], "true": v,

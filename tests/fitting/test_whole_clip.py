@@ -10,7 +10,8 @@ import pytest
 
 from fitting import unknowns, values_of
 from fitting.clip import (
-    CLOSED, KNOTS_PER_SECOND, LAG, REST_LEAD, activation_knots, start_activation, whole_clip_problem,
+    CLOSED, KNOTS_PER_SECOND, LAG, REST_LEAD, activation_knots, matched_start_search, opening_response,
+    start_activation, whole_clip_problem,
 )
 from fitting.covariance import covariance
 from fitting.errors import FitError
@@ -48,6 +49,57 @@ def test_the_start_activation_follows_the_height(target):
     opened = target.values[2] > 0
     assert np.median(a[opened]) == pytest.approx(0.8 - CLOSED, abs=0.1)  # height/H1 where open
     assert np.median(a[~opened]) < 1e-3  # closed: the lips touch
+
+
+def test_the_start_activation_inverts_a_sticky_response():
+    """Through a response (levels, heights) that stays shut below 0.5 and opens above it, an open frame
+    of height h gets the pull that gives h, a closed frame none."""
+    t = np.arange(72) / 60.0
+    height = np.where((t > 0.25) & (t < 0.85), 0.2, 0.0)  # 0.6 s open: three knot spacings
+    target = Target(t=t, values=np.stack([0.1 * height, 2 * height, height]), count=(height > 0).astype(int))
+    first, h, k = activation_knots(target)
+    times = first + h * np.arange(k)
+    response = (np.array([0.2, 0.5, 0.75, 1.0, 1.5]), np.array([0.0, 0.0, 0.1, 0.2, 0.3]))
+    from jaxlips.lips.activation import ActivationCurve
+
+    for lag in (LAG, 0.1):
+        c = start_activation(target, times, response, lag=lag)
+        a = np.asarray(ActivationCurve.rectified_spline(first, h, c, dtype=jnp.float64)(t - lag))
+        opened = height > 0  # height 0.2: the level 1.0
+        assert np.median(a[opened]) == pytest.approx(1.0 - CLOSED, abs=0.1)
+        assert np.median(a[~opened]) < 0.02 and np.all(np.abs(c) < 1.5)  # no ringing at the end knots
+    with pytest.raises(FitError, match="does not open"):
+        start_activation(target, times, (response[0], np.zeros(5)))
+
+
+@pytest.fixture(scope="module")
+def coarse():
+    return mouth_mesh("coarse")
+
+
+def test_the_opening_response_of_a_sticky_mouth_is_shut_under_a_weak_pull(coarse):
+    levels, sticky = opening_response(coarse, fps=60.0, levels=(0.1, 0.5, 1.0, 2.0), glue_strength=0.08,
+                                      evaporation_rate=20.0)
+    _, free = opening_response(coarse, fps=60.0, scenario="nonsticky", levels=(0.1, 0.5, 1.0, 2.0))
+    assert np.all(np.diff(free) > 0) and free[0] > 0.01  # the non-sticky mouth opens under any pull
+    assert sticky[0] < 1e-3 and np.all(np.diff(sticky) >= 0) and sticky[-1] > 0.1
+    assert np.all(sticky <= free + 1e-3)  # partly broken saliva lets it open less, never more
+
+
+def test_the_matched_start_keeps_the_lag_with_the_lower_loss(target, coarse):
+    problem = whole_clip_problem("single", coarse, target, fps=60.0)
+    first, h, k = activation_knots(target)
+    times = first + h * np.arange(k)
+    start = {"glue_strength": 0.06, "evaporation_rate": 50.0}
+    values, best, n = matched_start_search(problem, target, coarse, times, start, fps=60.0, factors=(1.0,),
+                                           lags=(0.0, 0.1))
+    from fitting.problem import loss
+
+    losses = [loss(unknowns(problem, {**start, "activation": start_activation(
+        target, times, opening_response(coarse, fps=60.0, work_width=target.work_width, **start), lag=lag)}), problem)
+        for lag in (0.0, 0.1)]
+    assert best == pytest.approx(min(losses), rel=1e-6) and n == 8 + 2
+    assert values["glue_strength"] == start["glue_strength"] and values["activation"].shape == (k,)
 
 
 def test_array_parameters_are_named_by_element_and_round_trip(target):
