@@ -174,7 +174,7 @@ def tal80dlc(shared):
     corners); decoded and measured once per module run."""
     if "tal80dlc" in _CACHE:
         return _CACHE["tal80dlc"]
-    out = _CACHE["tal80dlc"] = {}
+    out = {}  # cached only when complete: a clip missing from shared/ skips (or fails) every test using it
     for name in LABELLED:
         rows = read_rows(shared("data", "real", "tal80dlc", "labels", f"{name}.csv"))
         video = shared("data", "real", "tal80dlc", "videos", f"{name}.avi")
@@ -183,6 +183,7 @@ def tal80dlc(shared):
         box = box_from_corners(f("leftLip_x"), f("rightLip_x"), y, 320, 240)
         frames = list(iter_frames(video))
         out[name] = (rows, frames, {m: extract(frames, box=box, method=m) for m in ("lips", "threshold")})
+    _CACHE["tal80dlc"] = out
     return out
 
 
@@ -274,7 +275,7 @@ def grid_r(shared):
     """clip -> {(method, box kind): Pearson r of total opening area vs FaceMesh inner area}."""
     if "grid" in _CACHE:
         return _CACHE["grid"]
-    out = _CACHE["grid"] = {}
+    out = {}  # cached only when complete (as tal80dlc)
     for name in FACEMESH:
         rows = read_rows(shared("data", "real", "grid", "facemesh", f"{name}.csv"))
         face = np.array([r["face"] == "1" and r["inner_area_px2"] != "" for r in rows])
@@ -292,6 +293,7 @@ def grid_r(shared):
                 ok = face[:n]
                 res[method, kind] = float(np.corrcoef(a[:n][ok], ref[:n][ok])[0, 1])
         out[name] = res
+    _CACHE["grid"] = out
     return out
 
 
