@@ -95,9 +95,9 @@ def test_the_matched_start_keeps_the_lag_with_the_lower_loss(target, coarse):
                                            lags=(0.0, 0.1))
     from fitting.problem import loss
 
-    losses = [loss(unknowns(problem, {**start, "activation": start_activation(
-        target, times, opening_response(coarse, fps=60.0, work_width=target.work_width, **start), lag=lag)}), problem)
-        for lag in (0.0, 0.1)]
+    response = opening_response(coarse, fps=60.0, work_width=target.work_width, **start)
+    losses = [loss(unknowns(problem, {**start, "activation": start_activation(target, times, response, lag=lag)}),
+                   problem) for lag in (0.0, 0.1)]
     assert best == pytest.approx(min(losses), rel=1e-6) and n == 8 + 2
     assert values["glue_strength"] == start["glue_strength"] and values["activation"].shape == (k,)
 
