@@ -1,6 +1,7 @@
 """Whole-clip fit: the cost of its Jacobian, and a synthetic recovery (run by hand).
 
     python benchmarks/bench_whole_clip.py [--seconds 3] [--fit] [--table] [--float64] [--out DIR]
+                                          [--stall PARAMS_JSON]
 
 Renders three syllables (glue 0.08, evaporation 20 /s; ``--seconds`` more than 3 repeats them) driven
 by a smooth rectified spline of the fit's own knots near the ``speech`` preset's a(t) (``--table``:
@@ -9,7 +10,9 @@ its curves with OpenCV, and on the coarse mesh (float32, or ``--float64``) times
 forward run of the whole-clip problem and its forward-mode Jacobian (every tangent batched), as a
 ratio. ``--fit``: also the whole-clip fit from a start 2x off in glue
 strength and evaporation rate (fitting.clip.fit_whole_clip), its recovery, correlation and time;
-``--out DIR`` writes its params.json, curves.csv and fit.png there.
+``--out DIR`` writes its params.json, curves.csv and fit.png there. ``--stall PARAMS_JSON``: at the
+end point of such a fit, the loss along Levenberg–Marquardt's direction against its linear model, the
+rows that leave it most, and central differences against the Jacobian's columns (why LM stalls).
 """
 
 from __future__ import annotations
@@ -31,6 +34,46 @@ def _timed(fn, *args):
     return out, time.perf_counter() - t0
 
 
+def stall_report(problem, target, params_json: str, k: int) -> None:
+    """At a fit's end (its params.json): the loss along Levenberg–Marquardt's direction against its
+    linear model, the rows that differ most, and central differences against the Jacobian's columns."""
+    from pathlib import Path
+
+    from jax.flatten_util import ravel_pytree
+
+    from fitting.jacobian import residuals_and_jacobian
+    from fitting.problem import residuals, unknowns
+
+    d = json.loads(Path(params_json).read_text())
+    values = {"glue_strength": d["glue_strength"], "evaporation_rate": d["evaporation_rate"],
+              "activation": np.array([d[f"activation[{i}]"] for i in range(k)])}
+    y = unknowns(problem, values)
+    flat, unravel = ravel_pytree(y)
+    r, jac = (np.asarray(a, np.float64) for a in residuals_and_jacobian(problem, y))
+    rows = lambda z: np.asarray(residuals(unravel(flat + jax.numpy.asarray(z, flat.dtype)), problem), np.float64)  # noqa: E731
+    print(f"stall: loss {0.5 * r @ r:.6f}, Jacobian {jac.shape}", flush=True)
+    n = target.t.size
+    for damping in (1e-2, 1.0):
+        jtj = jac.T @ jac
+        step = -np.linalg.solve(jtj + damping * np.diag(np.diag(jtj)), jac.T @ r)
+        for t in (1e-3, 1e-2, 0.1, 0.3, 1.0):
+            rt = rows(t * step)
+            print(f"  damping {damping:g}, t {t:g}: loss {0.5 * rt @ rt:.6f}, "
+                  f"linear model {0.5 * np.sum((r + t * jac @ step) ** 2):.6f}", flush=True)
+        worst = np.abs((rt - r - jac @ step)[:3 * n].reshape(3, n))
+        for i in np.argsort(-worst.max(0))[:4]:
+            m = int(np.argmax(worst[:, i]))
+            print(f"    at t 1 the row off its linear model most: frame {i} ({target.t[i]:.3f} s), "
+                  f"{('area', 'width', 'height')[m]} by {worst[m, i]:.3f}", flush=True)
+    for i, name in ((0, "log glue"), (1, "log evaporation"), (2 + k // 2, f"knot {k // 2}")):
+        e = np.zeros(len(flat))
+        e[i] = 1.0
+        for eps in (1e-2, 1e-3, 1e-4):
+            fd = (rows(eps * e) - rows(-eps * e)) / (2 * eps)
+            print(f"  {name}, eps {eps:g}: |central difference - J column| / |J column| = "
+                  f"{np.linalg.norm(fd - jac[:, i]) / np.linalg.norm(jac[:, i]):.3f}", flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=3.0)
@@ -38,6 +81,7 @@ def main() -> None:
     ap.add_argument("--table", action="store_true")
     ap.add_argument("--float64", action="store_true")
     ap.add_argument("--out", default=None)
+    ap.add_argument("--stall", metavar="PARAMS_JSON", default=None)
     args = ap.parse_args()
     if args.float64:
         jax.config.update("jax_enable_x64", True)
@@ -84,6 +128,8 @@ def main() -> None:
         "forward_s": t_fwd, "jacobian_s": t_jac, "jacobian_over_forward": t_jac / t_fwd,
     }
     print(json.dumps(report, indent=1), flush=True)
+    if args.stall:
+        stall_report(problem, target, args.stall, k)
     if args.fit:
         t0 = time.perf_counter()
         start = {k2: 2 * v for k2, v in truth.items()}
