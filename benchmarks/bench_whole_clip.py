@@ -50,7 +50,10 @@ def stall_report(problem, target, params_json: str, k: int) -> None:
     y = unknowns(problem, values)
     flat, unravel = ravel_pytree(y)
     r, jac = (np.asarray(a, np.float64) for a in residuals_and_jacobian(problem, y))
-    rows = lambda z: np.asarray(residuals(unravel(flat + jax.numpy.asarray(z, flat.dtype)), problem), np.float64)  # noqa: E731
+
+    def rows(z):
+        return np.asarray(residuals(unravel(flat + jax.numpy.asarray(z, flat.dtype)), problem), np.float64)
+
     print(f"stall: loss {0.5 * r @ r:.6f}, Jacobian {jac.shape}", flush=True)
     n = target.t.size
     for damping in (1e-2, 1.0):
