@@ -29,6 +29,11 @@ misses fell ((0.13, 160) 0.119 → 0.040, (0.07, 50) 0.073 → 0.034); that of (
 0.024, and (0.12, 90)'s 0.018 → 0.067: the aligned grid chose other LM starts there. The rows of
 (0.12, 90) and (0.14, 40) "before" are the test's figures of that code.
 
+Session 22 (444af07, with the measurement model's slit gate, nearly off for these 480 px inner-lip
+measurements), the three misses rerun: (0.05, 80) +2.6 / −0.4 (z +0.3 / −0.2), fit loss 0.0162, within
+5 % again; (0.07, 50) −9.2 / −20.9 (z −1.3 / −1.6), fit 0.098 against 0.025 at the truth; (0.13, 160)
++9.0 / +7.7, unchanged.
+
 Measured (session 17, at the polish of :func:`fitting.orchestrate.fit`,
 the valley search; this script as it is, one pair per run, float32, 2 vCPUs; error as
 fitted / true − 1, z = error / reported SE, "loss at the truth" with the presets' nuisances; nine
