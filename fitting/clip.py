@@ -120,13 +120,9 @@ def activation_knots(target: Target, knots_per_second: float = KNOTS_PER_SECOND)
 def full_activation_height(mesh, *, fps: float, dtype=jnp.float32, dt_max: float | None = None,
                            work_width: float | None = None) -> float:
     """H₁: the non-sticky model's soft height (/W) after 0.6 s at full activation (one ramp)."""
-    scene = fit_scene("nonsticky", mesh, fps=fps, dtype=dtype, dt_max=dt_max, rise=0.2)
-    n = int(round(0.6 * fps))
-    probe = Target(t=np.arange(1, n + 1) / fps, values=np.full((3, n), 1e-3), count=np.ones(n, int),
-                   source="probe", work_width=work_width or 200.0)
-    p = make_problem(scene, probe, ("muscle_gain",), measurement=work_width is not None)
-    _, c = simulated_curves(p, unknowns(p, {"muscle_gain": float(scene.muscles.gain)}))
-    return float(np.asarray(c[2])[-1])
+    _, heights = opening_response(mesh, fps=fps, scenario="nonsticky", levels=(1.0,), dtype=dtype, dt_max=dt_max,
+                                  work_width=work_width)
+    return float(heights[0])
 
 
 def opening_response(mesh, *, fps: float, scenario: str = "single", levels=RESPONSE_LEVELS, dtype=jnp.float32,
@@ -318,7 +314,8 @@ def fit_whole_clip(target: Target, mesh, *, fps: float, scenario: str = "single"
                                  knots_per_second=knots_per_second, smoothness=smoothness, dtype=dtype, dt_max=dt_max)
     say("step 2: glue strength, evaporation rate and the activation on the sticky model")
     values = {"glue_strength": 0.08, "evaporation_rate": 100.0, "activation": c_ns, **(start or {})}
-    if search and "activation" not in (start or {}):  # each grid point with its own activation
+    matched = search and "activation" not in (start or {})
+    if matched:  # each grid point with its own activation
         t1 = time.perf_counter()
         values, found, n = matched_start_search(problem, target, mesh, times, values, fps=fps, scenario=scenario,
                                                 dtype=dtype, dt_max=dt_max, say=say)
@@ -332,7 +329,6 @@ def fit_whole_clip(target: Target, mesh, *, fps: float, scenario: str = "single"
             pre = fit(held, {"activation": values["activation"]}, max_steps=activation_steps, search=False,
                       progress=progress, covariance_method=method, **tol)
             values["activation"] = np.array([pre.values[f"activation[{i}]"] for i in range(k)])
-    matched = search and "activation" not in (start or {})
     result = fit(problem, values, max_steps=max_steps, search=search and not matched, starts=starts, blur=blur,
                  progress=progress, covariance_method=method, **tol)
     l2s = result.l2()
