@@ -21,16 +21,15 @@ import argparse
 import sys
 import time
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
 sys.path.insert(0, ".")
-from analysis import extract  # noqa: E402
+sys.path.insert(0, "benchmarks")
+from calibrate_soft_metrics import soft_and_measured  # noqa: E402
 from fitting import fit_scene  # noqa: E402
 from fitting.measurement import inset_px, measured, slit_gate  # noqa: E402
-from jaxlips import (Camera, MouthOutline, mouth_mesh, natural_box, profile_metrics, render_frames,  # noqa: E402
-                     simulate)
+from jaxlips import MouthOutline, mouth_mesh  # noqa: E402
 
 #: frames whose model height (work px) is below this enter the fit
 MAX_PX = 10.0
@@ -39,14 +38,7 @@ CYCLES = ((0.0, 0.1, 0.3, 0.45, 0.65, 0.8, 0.9, 1.2, 1.55), (0.0, 0.0, 1.0, 1.0,
 
 
 def frames_of(mesh, scene, duration, fps, mouth_px, method):
-    outline = MouthOutline.of(mesh)
-    pos, dam, _ = simulate(scene, duration).with_rest()
-    cam = Camera.around_mouth(mesh, mouth_px)
-    box = natural_box(mesh, cam)
-    frames = list(render_frames(mesh, pos, dam, cam))
-    curves = extract(list(zip(np.arange(len(frames)) / fps, frames)), box=box, fps=fps, check_mouth=False,
-                     method=method)
-    soft = jax.jit(jax.vmap(lambda x, d: profile_metrics(outline, x, d)))(jnp.asarray(pos), jnp.asarray(dam))
+    soft, curves = soft_and_measured(mesh, MouthOutline.of(mesh), scene, duration, fps, mouth_px, method)
     ww = float(curves.info["work_width"])
     model = np.asarray(measured(jnp.stack([soft["area"], soft["width"], soft["height"]]), ww,
                                 jnp.asarray(inset_px(method, mouth_px))))

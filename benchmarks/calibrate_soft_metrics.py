@@ -30,7 +30,9 @@ from jaxlips import Camera, MouthOutline, mouth_mesh, natural_box, profile_metri
 METRICS = ("area", "width", "height")
 
 
-def pairs(mesh, outline, scene, duration, fps, mouth_px, method="threshold"):
+def soft_and_measured(mesh, outline, scene, duration, fps, mouth_px, method="threshold"):
+    """Simulate ``scene``, render it (mouth ``mouth_px`` wide) and extract it on the natural box:
+    (soft metrics per frame, the analysis' curves)."""
     pos, dam, _ = simulate(scene, duration).with_rest()
     cam = Camera.around_mouth(mesh, mouth_px)
     box = natural_box(mesh, cam)
@@ -38,6 +40,11 @@ def pairs(mesh, outline, scene, duration, fps, mouth_px, method="threshold"):
     curves = extract(list(zip(np.arange(len(frames)) / fps, frames)), box=box, fps=fps, check_mouth=False,
                      method=method)
     soft = jax.jit(jax.vmap(lambda x, d: profile_metrics(outline, x, d)))(jnp.asarray(pos), jnp.asarray(dam))
+    return soft, curves
+
+
+def pairs(mesh, outline, scene, duration, fps, mouth_px, method="threshold"):
+    soft, curves = soft_and_measured(mesh, outline, scene, duration, fps, mouth_px, method)
     keep = (np.asarray(curves.count) == 1) & (np.asarray(soft["count"]) == 1)
     out = {m: (np.asarray(soft[m])[keep], np.asarray(getattr(curves, m))[keep]) for m in METRICS}
     out["work_width"] = float(curves.info["work_width"])
