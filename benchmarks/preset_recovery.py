@@ -34,6 +34,26 @@ measurements), the three misses rerun: (0.05, 80) +2.6 / −0.4 (z +0.3 / −0.2
 5 % again; (0.07, 50) −9.2 / −20.9 (z −1.3 / −1.6), fit 0.098 against 0.025 at the truth; (0.13, 160)
 +9.0 / +7.7, unchanged.
 
+Session 23, why the misses stay (measured on this script's videos, coarse mesh, float32):
+- The measurement model's bias is not the cause. At the truth the model's open mouth measured 0.02 W
+  narrower, ~0.01 W lower and 0.006–0.018 W² smaller than the analysis did, on every video
+  (``benchmarks/calibrate_soft_metrics.py --presets``). A model without that bias (the lips' visible gap
+  0.4 mm, insets from those renders) lowered the loss at the truth 2–30x, to 0.001–0.016 on ten pairs,
+  but then 7 of 12 came back within 5 % and 9 of 12 within 2.5 SE (this script, all twelve; its
+  docstring there has the table); with the polish on curves smoothed over 2 frames instead of 1 as
+  well, four of the misses run: no better. Not kept.
+- The loss is discontinuous in the parameters, from the physics' breaking rule itself. Along the
+  straight line from the (0.12, 90) fit's end to the truth, in steps of 0.17 % in glue, the loss jumps by
+  up to 50 % between neighbours, also at 8 samples a frame averaged over the frame (a camera's exposure
+  instead of an instant: 0.0458 → 0.0700 between two neighbours, the same as sampled at the frame
+  instant). Between those two points 8 of the 24 saliva columns break at other times, 4 of them by
+  79–94 ms (38 and 45 sub-frames of 1/480 s), not by a step: a column whose stretch runs just below its
+  threshold while the evaporation lowers it breaks at the first touch, so a small change of the
+  parameters moves its break from one near-touch to a later one (a first-passage time, discontinuous
+  where the stretch is tangent to the threshold). No smoothing of the curves over time removes that; a
+  breaking law smooth in the parameters (a damage rate rather than a first passage) would, and the
+  fit would then not be the presets' hard switch.
+
 Measured (session 17, at the polish of :func:`fitting.orchestrate.fit`,
 the valley search; this script as it is, one pair per run, float32, 2 vCPUs; error as
 fitted / true − 1, z = error / reported SE, "loss at the truth" with the presets' nuisances; nine
