@@ -53,6 +53,18 @@ Session 23, why the misses stay (measured on this script's videos, coarse mesh, 
   where the stretch is tangent to the threshold). No smoothing of the curves over time removes that; a
   breaking law smooth in the parameters (a damage rate rather than a first passage) would, and the
   fit would then not be the presets' hard switch.
+- Tried against that, on these videos (HEAD's measurement model), none kept:
+  - more LM starts from the search (``jaxlips fit --starts 5``, all twelve): the same ends on every
+    miss ((0.07, 50) −9.2 / −20.9 %, (0.13, 160) +9.0 / +7.7 %), the passes within 1 % of their own
+    (in the 12 of 12 within 2.5 SE), 10–20 % more time;
+  - LM alone from a start 7 % from the truth (the (0.07, 50) video, ``--no-search --start
+    glue_strength=0.0654,evaporation_rate=45`` and ``…=54.9``): ends at +5.2 / +12 % (loss 0.084) and
+    −2.7 / +11.9 % (0.131), the truth's loss 0.025: no start rule reaches the truth's cell;
+  - a breaking rate in the fit's scene instead of the event law, (1 − d) ← (1 − d)·exp(−softplus(e/ε))
+    each step (e the stretch excess), along the (0.12, 90) line above (21 points, loss at the truth):
+    ε = 1e-3 smooth (0.371 … 0.412) but 15x the event law's loss at the truth (0.027), ε = 3e-4
+    0.147 and still rugged, ε = 1e-4 0.046 and as rugged as the event law (0.087 → 0.055 → 0.074
+    between neighbours). Below ε ~ 1e-3 it does not smooth, above it it is another model.
 
 Measured (session 17, at the polish of :func:`fitting.orchestrate.fit`,
 the valley search; this script as it is, one pair per run, float32, 2 vCPUs; error as
