@@ -44,7 +44,7 @@ from .result import FitResult
 from .search import search_candidates, valley_search
 from .solver import LevenbergMarquardt, final_residuals_and_jacobian, least_squares, solve_message, termination_norm
 
-__all__ = ["fit", "fit_clip", "write_outputs", "is_complete", "NONSTICKY_MAX_STEPS", "NONSTICKY_TOLERANCE", "NONSTICKY_NUISANCES", "OUTPUT_FILES", "DEFAULT_STARTS", "SAME_START",
+__all__ = ["fit", "fit_clip", "write_outputs", "measurement_record", "is_complete", "NONSTICKY_MAX_STEPS", "NONSTICKY_TOLERANCE", "NONSTICKY_NUISANCES", "OUTPUT_FILES", "DEFAULT_STARTS", "SAME_START",
            "DEFAULT_BLUR", "REFINE_BLURS", "REFINE_STAGE_RATIO", "POLISH_BLUR", "POLISH_UNDETERMINED"]
 
 
@@ -776,6 +776,7 @@ def _finish(result, problem, mesh, fps, nonsticky_curves, info, truth, scenario,
     result.extra["scenario"] = scenario
     result.extra["resolution"] = resolution
     result.extra["source"] = target.source
+    result.extra["measurement_model"] = measurement_record(problem)
     result.extra.update(extra or {})
     result.extra["total_wall_time_s"] = time.perf_counter() - t0
     if not result.converged:
@@ -784,6 +785,18 @@ def _finish(result, problem, mesh, fps, nonsticky_curves, info, truth, scenario,
         written = write_outputs(out, result, problem, mesh, fps, nonsticky_curves, video=video)
         _say(progress, f"wrote {out}/" + ", ".join(written))
     return result
+
+
+def measurement_record(problem: FitProblem) -> dict | None:
+    """What the fit assumed the analysis measures (``params.json``'s ``"measurement_model"``): the
+    work width (px), the insets (area, width, height; work px), the slit gate (H₀, S; work px) and the
+    soft metrics' visible gap and ramp (m), or None where the soft metrics were compared as they are."""
+    if problem.work_width is None:
+        return None
+    listed = (lambda a: None if a is None else [float(v) for v in np.asarray(a)])  # noqa: E731
+    return {"work_width_px": float(problem.work_width), "insets_px": listed(problem.insets),
+            "slit_gate_px": listed(problem.gate), "visible_gap_m": float(problem.visible_gap),
+            "visible_ramp_m": float(problem.tau)}
 
 
 def write_outputs(out: Path, result, problem, mesh, fps: float, nonsticky_curves, *, video: bool = False) -> list[str]:
