@@ -13,6 +13,16 @@ strength and evaporation rate (fitting.clip.fit_whole_clip), its recovery, corre
 ``--out DIR`` writes its params.json, curves.csv and fit.png there. ``--stall PARAMS_JSON``: at the
 end point of such a fit, the loss along Levenberg–Marquardt's direction against its linear model, the
 rows that leave it most, and central differences against the Jacobian's columns (why LM stalls).
+``--broyden N``: the fit with up to N Broyden updates of the Jacobian between true ones.
+
+Session 23, ``--fit`` against ``--fit --broyden 3``, side by side (one core each, float32): one
+forward run 0.53 s, its Jacobian 15.9 s (22 unknowns, 30x). Without updates: glue 0.0608 ± 0.020
+(−24 %), evaporation 21.8 ± 8.4 /s (+9 %), both within 2 SE, correlation 0.82, loss 0.87, summed L2
+ratio 3.09, fit 396 s (the non-sticky stage's 8 steps ended at loss 7.0, the joint fit's at 0.87).
+With 3: 0.0720 ± 0.0066 (−10 %), 18.0 ± 8.7 (−10 %), correlation 0.08, fit 246 s, but every stage
+ended higher: the non-sticky stage at 22.7 (so the L2 ratio, 4.83, compares with an under-fitted
+non-sticky mouth), the 6 activation steps at 1.61 against 1.63, the joint fit at 1.54 against 0.87
+(its first six trials rejected, from a start that differed from the other's). Not the default.
 """
 
 from __future__ import annotations
@@ -85,6 +95,7 @@ def main() -> None:
     ap.add_argument("--float64", action="store_true")
     ap.add_argument("--out", default=None)
     ap.add_argument("--stall", metavar="PARAMS_JSON", default=None)
+    ap.add_argument("--broyden", type=int, default=0, help="Broyden updates between true Jacobians (fit_whole_clip)")
     args = ap.parse_args()
     if args.float64:
         jax.config.update("jax_enable_x64", True)
@@ -136,7 +147,7 @@ def main() -> None:
     if args.fit:
         t0 = time.perf_counter()
         start = {k2: 2 * v for k2, v in truth.items()}
-        result, ns, _ = fit_whole_clip(target, mesh, fps=sv.fps, start=start, dtype=dtype)
+        result, ns, _ = fit_whole_clip(target, mesh, fps=sv.fps, start=start, dtype=dtype, broyden=args.broyden)
         wall = time.perf_counter() - t0
         i, j = result.names.index("glue_strength"), result.names.index("evaporation_rate")
         out = {n: {"fitted": result.values[n], "stderr": result.stderr[n], "true": v,

@@ -283,11 +283,16 @@ def fit_whole_clip(target: Target, mesh, *, fps: float, scenario: str = "single"
                    dtype=jnp.float32, dt_max: float | None = None, max_steps: int = 30, tolerance: float = 1e-3,
                    search: bool = True, starts: int = 1, blur: float = 0.0, covariance_method: str | None = None,
                    prefit_steps: int = 8, activation_steps: int = ACTIVATION_STEPS, nonsticky: bool = True,
-                   progress: bool = True):
+                   progress: bool = True, broyden: int = 0):
     """Fit the whole ``target`` (module doc). Returns (sticky result, non-sticky result or None, the
     sticky problem); the sticky result's ``extra`` holds the knots, the openings' report and the
     non-sticky comparison. ``nonsticky=False`` skips step 2 of the module doc (the non-sticky stage: no
-    comparison, and the sticky fit starts from the height's spline)."""
+    comparison, and the sticky fit starts from the height's spline). ``broyden``: Broyden updates of
+    the Jacobian between true ones in every LM run (:func:`fitting.solver.least_squares`; 0: none).
+    Measured on the synthetic clip of ``benchmarks/bench_whole_clip.py`` (``--broyden 3`` against 0,
+    side by side, one core each): the fit took 246 s against 396 s, but each stage's fixed number of
+    steps ended higher — the non-sticky stage at loss 22.7 against 7.0 (its L2 ratio then 4.8 against
+    3.1, the non-sticky side under-fitted), the joint fit at 1.54 against 0.87 — so it is off."""
     from .covariance import DEFAULT_METHOD
     from .orchestrate import fit
 
@@ -308,7 +313,7 @@ def fit_whole_clip(target: Target, mesh, *, fps: float, scenario: str = "single"
                                         dt_max=dt_max)
         say("step 1: the activation on the non-sticky model")
         ns = fit(ns_problem, {"activation": c0}, max_steps=min(prefit_steps, max_steps), search=False,
-                 progress=progress, covariance_method=method, **tol)
+                 progress=progress, covariance_method=method, broyden=broyden, **tol)
         c_ns = np.array([ns.values[f"activation[{i}]"] for i in range(k)])
     problem = whole_clip_problem(scenario, mesh, target, fps=fps, coefficients=c_ns,
                                  knots_per_second=knots_per_second, smoothness=smoothness, dtype=dtype, dt_max=dt_max)
@@ -327,10 +332,10 @@ def fit_whole_clip(target: Target, mesh, *, fps: float, scenario: str = "single"
                                       smoothness=smoothness, dtype=dtype, dt_max=dt_max, params=saliva)
             say(f"  the activation alone at that point ({activation_steps} steps)")
             pre = fit(held, {"activation": values["activation"]}, max_steps=activation_steps, search=False,
-                      progress=progress, covariance_method=method, **tol)
+                      progress=progress, covariance_method=method, broyden=broyden, **tol)
             values["activation"] = np.array([pre.values[f"activation[{i}]"] for i in range(k)])
     result = fit(problem, values, max_steps=max_steps, search=search and not matched, starts=starts, blur=blur,
-                 progress=progress, covariance_method=method, **tol)
+                 progress=progress, covariance_method=method, broyden=broyden, **tol)
     l2s = result.l2()
     openings = openings_report(result, target, initial_moisture=float(problem.scene.moisture.initial))
     grid = np.linspace(float(problem.scene.time_origin), target.end, 400)

@@ -85,7 +85,7 @@ def _print_progress(entry: dict) -> None:
 
 
 def _lm_runs(problem, candidates, solver, max_steps, n_search, progress, history_of, on_step,
-             label: str = "loss", give_up_ratio: float | None = None) -> list[dict]:
+             label: str = "loss", give_up_ratio: float | None = None, broyden: int = 0) -> list[dict]:
     """Levenberg–Marquardt from each (unknowns, loss) candidate; the runs that stayed finite, each with
     its solution, end, residuals, Jacobian there, loss and its iterations' history.
 
@@ -120,7 +120,7 @@ def _lm_runs(problem, candidates, solver, max_steps, n_search, progress, history
             print(f"  Levenberg-Marquardt from start {k + 1}/{len(candidates)} ({label} {start_loss:.6e}): {pars}",
                   file=sys.stderr, flush=True)
         sol = least_squares(residuals, solver, y_start, problem, max_steps=max_steps, on_step=on_step,
-                            jacobian=_linearised,
+                            jacobian=_linearised, broyden=broyden,
                             give_up=lambda e: not e["accepted"] and e["loss"] > bound)  # noqa: B023 (used in this pass)
         if sol.stats["abandoned"] and progress is True:
             print(f"  (given up: loss above {give_up_ratio:g}x the best end so far after a rejected step)",
@@ -204,6 +204,7 @@ def fit(
     covariance_method: str = DEFAULT_METHOD,
     realign: Callable[[dict[str, float]], dict[str, float]] | None = None,
     polish: bool = False,
+    broyden: int = 0,
 ) -> FitResult:
     """Fit ``problem.names`` by Levenberg–Marquardt; ``start`` (natural values by name) defaults to
     the scene's values (:func:`~fitting.problem.start_values`).
@@ -275,6 +276,9 @@ def fit(
     (with it, five of six pairs within 5 % where two were; a scan along the valley's direction after
     it was tried there and not kept: it lowered the loss of three misses, not their errors).
 
+    ``broyden``: Broyden updates of the Jacobian between true ones in each LM run
+    (:func:`fitting.solver.least_squares`; 0: a forward-mode Jacobian at every accepted step).
+
     ``covariance_method``: how the standard errors are estimated (:mod:`fitting.covariance`; default
     the autocorrelation-robust sandwich, ``"gauss-newton"`` the plain s² (JᵀJ)⁻¹).
 
@@ -331,7 +335,7 @@ def fit(
     # an end above ``ratio`` times the best is not refined: a run stuck above it is given up
     ratio = REFINE_STAGE_RATIO if stages else FINE_STAGE_RATIO
     coarse_runs = _lm_runs(coarse, candidates, solver, max_steps, n_search, progress, history_of, on_step,
-                           give_up_ratio=ratio if coarse is not problem else None)
+                           give_up_ratio=ratio if coarse is not problem else None, broyden=broyden)
     fine_runs, refined = [], []
     if coarse is not problem:  # the fine stage: the curves as they are, from every coarse end
         if progress is True:
@@ -348,7 +352,8 @@ def fit(
             elif progress is True and stages:
                 print("  refining: the curves as measured", file=sys.stderr, flush=True)
             fine_runs = _lm_runs(stage, [(r["y"], r["loss"]) for r in kept], solver, max_steps, 0, progress,
-                                 history_of, on_step, label="its loss in the stage before", give_up_ratio=ratio)
+                                 history_of, on_step, label="its loss in the stage before", give_up_ratio=ratio,
+                                 broyden=broyden)
             for f in fine_runs:
                 c = kept[f["index"]]  # the run it refines
                 f["index"] = c["index"]

@@ -156,7 +156,7 @@ _GIVEN = _NoAux(given_residuals)
 
 def least_squares(fn: Callable, solver: optx.AbstractLeastSquaresSolver, y0, args=None, *, max_steps: int,
                   on_step: Callable[[dict], None] | None = None, jacobian: Callable | None = None,
-                  give_up: Callable[[dict], bool] | None = None) -> optx.Solution:
+                  give_up: Callable[[dict], bool] | None = None, broyden: int = 0) -> optx.Solution:
     """``optimistix.least_squares(fn, solver, y0, args, options={"jac": "fwd"}, max_steps=…,
     throw=False)``, stepped from Python (see the module doc): the same iterates and result.
 
@@ -175,9 +175,21 @@ def least_squares(fn: Callable, solver: optx.AbstractLeastSquaresSolver, y0, arg
     ``give_up(entry)``: stop after this step when it returns True (the result stays ``successful``;
     ``stats["abandoned"]`` says so).
 
+    ``broyden`` (with ``jacobian``): up to this many accepted steps in a row take Broyden's rank-one
+    update of the last Jacobian, J + (Δr − J δ) δᵀ / δᵀδ from the step δ and the change of the
+    residuals Δr the trial measured, instead of a new forward-mode Jacobian (one simulation with P
+    tangents; the update costs nothing more than the trial's residuals); then a true Jacobian again.
+    A run that would stop on an updated Jacobian starts again from its point with the true one
+    (optimistix's state re-initialised there) and takes true Jacobians from then on (near its end,
+    where an update would stop it again), and the solution's Jacobian is always a true one
+    (:func:`final_residuals_and_jacobian`), so error bars never see an update. Off by default: on
+    the rugged loss of a sticky mouth an update's steps are poorer, and a run of a fixed number of
+    steps ends higher (measured on the whole clip, where a Jacobian costs 30 forward runs:
+    ``benchmarks/bench_whole_clip.py --broyden``).
+
     Returns an :class:`optimistix.Solution` with ``stats``: ``num_steps``, ``max_steps``,
-    ``num_jacobians`` (steps that linearised), ``num_trials`` (trials on the residuals alone) and
-    ``abandoned``.
+    ``num_jacobians`` (steps that linearised), ``num_trials`` (trials on the residuals alone),
+    ``num_broyden`` (steps that took an update), ``num_restarts`` and ``abandoned``.
     """
     y0 = jax.tree.map(jnp.asarray, y0)
     if jacobian is not None:
@@ -194,42 +206,79 @@ def least_squares(fn: Callable, solver: optx.AbstractLeastSquaresSolver, y0, arg
         step_fn = _NoAux(fn)
         state, done, result = _init(solver, step_fn, y0, args)
     y, steps, jacobians, trials, abandoned = y0, 0, 0, 0, False
+    updated, restarts, since_true, fresh = 0, 0, 0, True  # fresh: the next step linearises (a start)
     while steps < max_steps and not bool(done) and result == optx.RESULTS.successful:
+        restart_loss = None
         if jacobian is None:
             y, state, done, result = _step(solver, step_fn, y, args, state)
             jacobians += 1
         else:
             trial = None
-            if steps > 0:  # every trial on its residuals first; linearised only where it is accepted
-                trial = _step(solver, step_fn, y, evaluate(state.y_eval, False), state)
+            if not fresh:  # every trial on its residuals first; linearised only where it is accepted
+                before, y_before = state, y
+                known = evaluate(state.y_eval, False)
+                trial = _step(solver, step_fn, y, known, state)
                 trials += 1
                 if int(trial[1].num_steps_since_acceptance) == 0:  # accepted: run it again, linearised
                     trial = None
+                    if since_true < broyden and not restarts:
+                        update = _broyden_update(before.f_info.residual, _as_matrix(before.f_info.jac),
+                                                 ravel_pytree(y_before)[0], ravel_pytree(before.y_eval)[0], known[0])
+                        trial = _step(solver, step_fn, y_before, (known[0], update), before)
+                        updated += 1
+                        since_true += 1
             if trial is None:
                 trial = _step(solver, step_fn, y, evaluate(state.y_eval, True), state)
                 jacobians += 1
+                since_true = 0
+            fresh = False
             y, state, done, result = trial
+            if bool(done) and since_true > 0 and result == optx.RESULTS.successful:
+                # it would stop on an updated Jacobian: start again here with the true one
+                restart_loss = 0.5 * float(jnp.sum(state.f_info.residual ** 2))
+                state, done, result = _init(solver, step_fn, y, (jnp.zeros(r_struct.shape, r_struct.dtype), no_jac))
+                restarts += 1
+                since_true, fresh = 0, True
         steps += 1
         entry = {"iteration": steps - 1, "loss": 0.5 * float(jnp.sum(state.f_info.residual ** 2)),
                  "step_size": float(state.search_state.step_size),
                  "accepted": int(state.num_steps_since_acceptance) == 0, "y": y}
+        if restart_loss is not None:  # a restart's state holds no residuals yet: report the point it restarts from
+            entry["loss"] = restart_loss
         if on_step is not None:
             on_step(entry)
         if give_up is not None and not bool(done) and give_up(entry):
             abandoned = True
             break
+    final = None
+    if jacobian is not None and (since_true > 0 or fresh) and steps > 0 and not abandoned:  # the end's true Jacobian, for the error bars
+        final = tuple(np.asarray(a) for a in jacobian(y, args))
+        jacobians += 1
     if result == optx.RESULTS.successful and not bool(done) and not abandoned:
         result = optx.RESULTS.nonlinear_max_steps_reached
     return optx.Solution(value=y, result=result, aux=None,
                          stats={"num_steps": steps, "max_steps": max_steps, "num_jacobians": jacobians,
-                                "num_trials": trials, "abandoned": abandoned},
+                                "num_trials": trials, "num_broyden": updated, "num_restarts": restarts,
+                                "abandoned": abandoned, "final_residuals_and_jacobian": final},
                          state=state)
+
+
+@jax.jit
+def _broyden_update(r0, j0, y0, y1, r1):
+    """Broyden's rank-one update of the Jacobian j0 (M, P) at y0 (P,) to the step y1 − y0 that
+    changed the residuals from r0 to r1 (M,)."""
+    d = (y1 - y0).astype(j0.dtype)
+    return j0 + jnp.outer(r1 - r0 - j0 @ d, d) / jnp.maximum(jnp.dot(d, d), jnp.finfo(j0.dtype).tiny)
 
 
 def final_residuals_and_jacobian(sol) -> tuple[np.ndarray, np.ndarray]:
     """The residuals (M,) and Jacobian (M, P) at the last accepted point (``sol.value``), from the
     solver's state: the Jacobian is a matrix product there (our JVP rule), so no simulation runs
-    again for them."""
+    again for them; after Broyden updates (``least_squares(broyden=…)``) the true one computed at
+    the end."""
+    final = (sol.stats or {}).get("final_residuals_and_jacobian")
+    if final is not None:
+        return final
     return np.asarray(sol.state.f_info.residual), np.asarray(_as_matrix(sol.state.f_info.jac))
 
 

@@ -150,3 +150,42 @@ def test_a_run_given_up_stops_after_the_step_that_asked():
                         on_step=seen.append, give_up=lambda e: e["iteration"] == 2)
     assert sol.stats["abandoned"] and int(sol.stats["num_steps"]) == 3 == len(seen)
     assert sol.result == optx.RESULTS.successful
+
+
+def test_broyden_updates_reach_the_same_solution_with_fewer_jacobians_and_end_on_a_true_one():
+    """``least_squares(broyden=3)``: accepted steps take Broyden's rank-one update of the Jacobian
+    instead of a new one, up to three in a row; the solve ends where the plain one does (a curved
+    problem with a known answer), with fewer Jacobians, and the Jacobian it reports at the end is the
+    true one there, not an update (the error bars use it)."""
+    from fitting.solver import final_residuals_and_jacobian, least_squares
+
+    t = jnp.linspace(0.0, 2.0, 60)
+    truth = jnp.array([1.3, 0.7, -0.4])
+
+    def model(th):
+        return th[1] * jnp.exp(-th[0] * t) + th[2] * t**2
+
+    data = model(truth)
+
+    def fn(th, args):
+        return model(th) - data
+
+    y0 = jnp.array([0.4, 2.0, 0.3])
+    solver = LevenbergMarquardt(rtol=1e-8, atol=1e-8, norm=termination_norm)
+    plain = least_squares(jax.jit(fn), solver, y0, None, max_steps=60, jacobian=_linearised(fn))
+    steps = []
+    updated = least_squares(jax.jit(fn), solver, y0, None, max_steps=60, jacobian=_linearised(fn), broyden=3,
+                            on_step=steps.append)
+    for sol in (plain, updated):
+        assert sol.result == optx.RESULTS.successful, sol.result
+        np.testing.assert_allclose(np.asarray(sol.value), np.asarray(truth), atol=1e-5)
+    assert updated.stats["num_broyden"] > 0 and updated.stats["num_jacobians"] < plain.stats["num_jacobians"]
+    res, jac = final_residuals_and_jacobian(updated)
+    np.testing.assert_allclose(jac, np.asarray(jax.jacfwd(fn)(updated.value, None)), rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(res, np.asarray(fn(updated.value, None)), atol=1e-12)
+    losses = [s["loss"] for s in steps]
+    assert all(b <= a + 1e-12 for a, b in zip(losses, losses[1:])), losses  # a restart reports its point
+    # broyden=0 is the plain solve, step for step
+    again = least_squares(jax.jit(fn), solver, y0, None, max_steps=60, jacobian=_linearised(fn), broyden=0)
+    assert int(again.stats["num_steps"]) == int(plain.stats["num_steps"]) and again.stats["num_broyden"] == 0
+    np.testing.assert_allclose(np.asarray(again.value), np.asarray(plain.value), rtol=0, atol=0)
