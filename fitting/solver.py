@@ -251,7 +251,7 @@ def least_squares(fn: Callable, solver: optx.AbstractLeastSquaresSolver, y0, arg
             abandoned = True
             break
     final = None
-    if jacobian is not None and (since_true > 0 or fresh) and steps > 0 and not abandoned:  # the end's true Jacobian, for the error bars
+    if jacobian is not None and (since_true > 0 or fresh) and steps > 0:  # the end's true Jacobian, for the error bars
         final = tuple(np.asarray(a) for a in jacobian(y, args))
         jacobians += 1
     if result == optx.RESULTS.successful and not bool(done) and not abandoned:
