@@ -51,12 +51,13 @@ def stall_report(problem, target, params_json: str, k: int) -> None:
 
     from jax.flatten_util import ravel_pytree
 
+    from fitting.clip import knot_values
     from fitting.jacobian import residuals_and_jacobian
     from fitting.problem import residuals, unknowns
 
     d = json.loads(Path(params_json).read_text())
     values = {"glue_strength": d["glue_strength"], "evaporation_rate": d["evaporation_rate"],
-              "activation": np.array([d[f"activation[{i}]"] for i in range(k)])}
+              "activation": knot_values(d, k)}
     y = unknowns(problem, values)
     flat, unravel = ravel_pytree(y)
     r, jac = (np.asarray(a, np.float64) for a in residuals_and_jacobian(problem, y))
@@ -103,12 +104,12 @@ def main() -> None:
 
     dtype = jnp.float64 if args.float64 else jnp.float32
 
-    from fitting.clip import activation_knots, fit_whole_clip, whole_clip_problem
+    from fitting.clip import activation_knots, fit_whole_clip, smooth_spline, whole_clip_problem
     from fitting.jacobian import residuals_and_jacobian
     from fitting.problem import residuals, unknowns
     from fitting.synthetic import synthetic_video
     from fitting.target import Target
-    from jaxlips.lips.activation import ActivationCurve, bspline_basis
+    from jaxlips.lips.activation import ActivationCurve
     from jaxlips.lips.presets import SPEECH_ACTIVATION
 
     times, levels = (np.asarray(a) for a in SPEECH_ACTIVATION)
@@ -125,9 +126,7 @@ def main() -> None:
         activation, c = (t_all, a_all), np.interp(knots, t_all, a_all) - 0.05
     else:  # the fit's own model: a smooth rectified spline near the syllables, rendered as a dense table
         grid = np.linspace(knots[1], knots[-3], 400)
-        basis = np.asarray(bspline_basis((grid[:, None] - knots[None]) / h))
-        d2 = np.diff(np.eye(k), 2, axis=0)
-        c = np.linalg.solve(basis.T @ basis + 3.0 * d2.T @ d2, basis.T @ (np.interp(grid, t_all, a_all) - 0.05))
+        c = smooth_spline(grid, np.interp(grid, t_all, a_all) - 0.05, knots, 3.0)
         tt = np.arange(0.0, args.seconds + 0.2, 0.002)
         activation = (tt, np.asarray(ActivationCurve.rectified_spline(first, h, c)(tt), np.float64))
     sv = synthetic_video(scenario="speech", duration=args.seconds, truth=truth, activation=activation, fps=fps,

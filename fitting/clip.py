@@ -70,7 +70,8 @@ from .window import MIN_WIDTH, is_open
 __all__ = [
     "KNOTS_PER_SECOND", "SMOOTHNESS", "LAG", "REST_LEAD", "CLOSED", "RESPONSE_LEVELS", "START_LAGS",
     "START_ROUGHNESS", "MIN_OPEN_HEIGHT", "ACTIVATION_STEPS", "WHOLE_CLIP_NAMES", "activation_knots",
-    "start_activation", "full_activation_height", "opening_response", "matched_start_search", "spline_scene",
+    "start_activation", "smooth_spline", "knot_values", "full_activation_height", "opening_response",
+    "matched_start_search", "spline_scene",
     "whole_clip_problem", "fit_whole_clip", "openings_report",
 ]
 
@@ -178,11 +179,26 @@ def start_activation(target: Target, times: np.ndarray, full_height, lag: float 
         slope = (lv[-1] - lv[-2]) / (hv[-1] - hv[-2]) if len(hv) > 1 else 1.0
         a = np.where(height > hv[-1], lv[-1] + slope * (height - hv[-1]), np.interp(height, hv, lv))
         a = np.where(height > MIN_OPEN_HEIGHT, a, 0.0)
-    basis = np.asarray(bspline_basis((grid[:, None] - times[None]) / h))
     if np.ndim(full_height) == 0:
+        basis = np.asarray(bspline_basis((grid[:, None] - times[None]) / h))
         return np.linalg.lstsq(basis, a - CLOSED, rcond=None)[0]
-    d2 = np.diff(np.eye(len(times)), 2, axis=0)  # a(h) of a response jumps where the saliva breaks: the spline rings
-    return np.linalg.solve(basis.T @ basis + START_ROUGHNESS * d2.T @ d2, basis.T @ (a - CLOSED))
+    # a(h) of a response jumps where the saliva breaks: unpenalised, the spline rings
+    return smooth_spline(grid, a - CLOSED, times, START_ROUGHNESS)
+
+
+def smooth_spline(grid: np.ndarray, goal: np.ndarray, times: np.ndarray, roughness: float) -> np.ndarray:
+    """Coefficients (K,) of the cubic B-spline with uniform knots ``times`` (K,) that fits ``goal`` (G,)
+    on ``grid`` (G,) by least squares with the roughness penalty ``roughness``·‖D²c‖² (second
+    differences of the coefficients)."""
+    times = np.asarray(times, np.float64)
+    basis = np.asarray(bspline_basis((np.asarray(grid, np.float64)[:, None] - times[None]) / (times[1] - times[0])))
+    d2 = np.diff(np.eye(len(times)), 2, axis=0)
+    return np.linalg.solve(basis.T @ basis + roughness * d2.T @ d2, basis.T @ np.asarray(goal, np.float64))
+
+
+def knot_values(values: dict, k: int) -> np.ndarray:
+    """The activation's K knot values from a fit's values by name (``activation[0]`` … ``activation[K-1]``)."""
+    return np.array([values[f"activation[{i}]"] for i in range(k)])
 
 
 def matched_start_search(problem: FitProblem, target: Target, mesh, times, start: dict, *, fps: float,
@@ -314,7 +330,7 @@ def fit_whole_clip(target: Target, mesh, *, fps: float, scenario: str = "single"
         say("step 1: the activation on the non-sticky model")
         ns = fit(ns_problem, {"activation": c0}, max_steps=min(prefit_steps, max_steps), search=False,
                  progress=progress, covariance_method=method, broyden=broyden, **tol)
-        c_ns = np.array([ns.values[f"activation[{i}]"] for i in range(k)])
+        c_ns = knot_values(ns.values, k)
     problem = whole_clip_problem(scenario, mesh, target, fps=fps, coefficients=c_ns,
                                  knots_per_second=knots_per_second, smoothness=smoothness, dtype=dtype, dt_max=dt_max)
     say("step 2: glue strength, evaporation rate and the activation on the sticky model")
@@ -333,7 +349,7 @@ def fit_whole_clip(target: Target, mesh, *, fps: float, scenario: str = "single"
             say(f"  the activation alone at that point ({activation_steps} steps)")
             pre = fit(held, {"activation": values["activation"]}, max_steps=activation_steps, search=False,
                       progress=progress, covariance_method=method, broyden=broyden, **tol)
-            values["activation"] = np.array([pre.values[f"activation[{i}]"] for i in range(k)])
+            values["activation"] = knot_values(pre.values, k)
     result = fit(problem, values, max_steps=max_steps, search=search and not matched, starts=starts, blur=blur,
                  progress=progress, covariance_method=method, broyden=broyden, **tol)
     l2s = result.l2()
@@ -341,7 +357,7 @@ def fit_whole_clip(target: Target, mesh, *, fps: float, scenario: str = "single"
     grid = np.linspace(float(problem.scene.time_origin), target.end, 400)
 
     def curve(r):
-        c = np.array([r.values[f"activation[{i}]"] for i in range(k)])
+        c = knot_values(r.values, k)
         return np.asarray(ActivationCurve.rectified_spline(first, h, c, dtype=dtype)(grid))
 
     m0 = float(problem.scene.moisture.initial)

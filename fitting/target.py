@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -75,8 +75,7 @@ class Target:
         values, count = self.values[:, keep], self.count[keep]
         if not np.any(count > 0) or values[0].max() <= 0:
             raise FitError(f"{self.source or 'curves'}: no mouth opening in the window [{start:g}, {end:g}] s")
-        return Target(t=t, values=values, count=count, source=self.source, work_width=self.work_width,
-                      insets=self.insets, gate=self.gate)
+        return replace(self, t=t, values=values, count=count)  # the measurement settings kept
 
     @property
     def start(self) -> float:

@@ -22,6 +22,8 @@ rule (moved here from the research notebook, where it was tuned on the TaL and G
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from .errors import FitError
@@ -95,8 +97,9 @@ def aligned_onset(problem: FitProblem, values: dict[str, float], target: Target,
     """
     fps = problem.scene.fps
     n = int(round(span * fps)) + 1
-    probe = Target(t=np.arange(n) / fps, values=np.full((3, n), 1e-3), count=np.ones(n, int), source="probe",
-                   work_width=target.work_width, insets=target.insets, gate=target.gate)
+    # measured as the target was (its work width, insets and gate)
+    probe = dataclasses.replace(target, t=np.arange(n) / fps, values=np.full((3, n), 1e-3), count=np.ones(n, int),
+                                source="probe")
     names = tuple(dict.fromkeys(problem.names + ("onset",)))
     p = make_problem(problem.scene, probe, names)
     t, c = simulated_curves(p, unknowns(p, {**problem.scene.parameters(names).values(), **values, "onset": 0.0}))
