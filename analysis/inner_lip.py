@@ -47,10 +47,11 @@ Per frame and column ``x``:
 5. each clearly open stretch runs on sideways while the gap is at least ``WEAK_GAP`` px (the
    tapering ends, towards the corners); closed holes of up to ``HOLE`` W inside an opening are
    filled; within ``CORNER`` W of either side an opening is the tapering end of the one further
-   in: open only where every column from ``CORNER`` W in to it is open, and no taller than the
-   columns between (a shadow beside a corner, or a walk that runs off into the cheek, made a
-   blob or a spur there that set the opening's height) (:func:`_corner_envelope`); the edges are
-   median-filtered across columns.
+   in: open only where every column from ``CORNER`` W in to it is open, and tapering (walking
+   outwards the top never rises, the bottom never falls: the inner edges converge on the corner;
+   a shadow beside a corner, or a walk that runs off into the cheek or up a lip's outer border,
+   made a blob or a spur there that set the opening's height) (:func:`_corner_envelope`); the
+   edges are median-filtered across columns.
 
 The open columns' intervals, less ``REST_TAKE`` of the rest gap (half from each edge), form the
 opening mask, measured like the threshold's mask (top-level
@@ -65,7 +66,7 @@ largest opening against the labelled largest aperture, both over the labelled mo
 candidate                                               median|e|   p90|e|   bias   open/closed
 =====================================================  ==========  =======  =====  ==========
 dark threshold (the paper's, automatic)                 0.116       0.231    -0.12  0.60
-this rule                                               0.022       0.129    -0.00  0.88
+this rule                                               0.021       0.128    -0.00  0.88
 without the teeth and corner rules (steps 3, 5)         0.028       0.139    -0.00  0.88
 first walk (fixed rest gap, ALPHA 0.5, no hysteresis)   0.044       0.144    -0.03  0.87
 per-column shift of the rest lips' profile (NCC)        0.050       0.21     +0.00  0.82
@@ -120,8 +121,16 @@ of the pixels between the labelled edges lie within 10 grey levels of the two li
 lower edge median 0.011 W too low (our bottom is below the label's), a tenth 0.06 W too high. The 44 frames off by more than 0.05 W (28 under, 16
 over) are spread over 19 of the 20 clips (at most 7, 082_aud, whose mouth never closes): no
 single rule of this walk moves them. With ``--box auto`` (its
-close-up corners, :mod:`analysis.autobox`), now: median 0.020, p90 0.089, bias -0.00,
-open/closed 0.88; per clip in ``benchmarks/bench_analysis.py --labels``. Short of issue 11's
+close-up corners, :mod:`analysis.autobox`), now: median 0.017, p90 0.085, bias -0.00,
+open/closed 0.92 (135/146), 38 frames off by more than 0.05 W; per clip in
+``benchmarks/bench_analysis.py --labels``. The tapering corner envelope (step 5; before, the
+edges were only held within the extremes of the columns further in) gave these: auto box median
+0.020 -> 0.017, p90 0.089 -> 0.085, frames over 0.05 W 41 -> 38 (052_aud f104 +0.164 -> +0.136,
+063_aud f193 +0.225 -> +0.139, 005_xaud f278 +0.074 -> +0.033), labelled box 0.022 / 0.129 ->
+0.021 / 0.128, open/closed unchanged, GRID r within 0.003; ``CORNER`` 0.10 / 0.15 / 0.20 / 0.25
+/ 0.30 with it: auto box median 0.020 / 0.017 / 0.019 / 0.020 / 0.021, p90 0.097 / 0.085 / 0.081
+/ 0.081 / 0.091, open/closed 0.92 / 0.92 / 0.92 / 0.92 / 0.92 (one frame fewer from 0.20 on), so
+0.15 is kept. Short of issue 11's
 targets (median 0.02, p90 0.05, 95 % agreement): 082_aud shows its teeth at rest (the rest
 model takes them for the upper lip: 0.09-0.2 W too low, or closed), lower teeth as grey as the
 lips stop the lower walk (055_aud, 082_aud), a thick dark crease or a tilted slit on closed
@@ -579,21 +588,20 @@ def _median_rows(x: np.ndarray, k: int) -> np.ndarray:
 def _corner_envelope(t: np.ndarray, b: np.ndarray, is_open: np.ndarray, e: int):
     """Within ``e`` columns of either side of the box (the corners) an opening is the tapering
     end of the one further in: open there only where the columns from ``e`` columns in to it are
-    all open, and no taller than further in (its top held at or below the highest top, its
-    bottom at or above the lowest bottom, of the columns between). A seed in the shadow beside a
-    corner, or a walk that runs off into the cheek, makes a blob or a spur there that would set
-    the opening's height."""
+    all open, and tapering: walking outwards its top never rises and its bottom never falls (each
+    edge held at the lowest top / highest bottom of the columns between it and ``e`` columns in),
+    as the lips' inner edges converge on the corner. A seed in the shadow beside a corner, or a
+    walk that runs off into the cheek or up a lip's outer border, makes a blob or a spur there
+    that would set the opening's height. (Before, the edges were held only within the extremes
+    of the columns further in, which let an edge climb step by step towards the corner.)"""
     n, w = t.shape
     if e < 1 or 2 * e + 2 > w:
         return t, b, is_open
     t, b, is_open = t.copy(), b.copy(), is_open.copy()
     for sl in (slice(e, None, -1), slice(w - 1 - e, w)):  # from the zone's inner end outwards
         op = np.logical_and.accumulate(is_open[:, sl], axis=1)
-        tt = np.minimum.accumulate(t[:, sl], axis=1)
-        bb = np.maximum.accumulate(b[:, sl], axis=1)
-        t[:, sl] = np.maximum(t[:, sl], np.concatenate([t[:, sl][:, :1], tt[:, :-1]], axis=1))
-        b[:, sl] = np.maximum(np.minimum(b[:, sl], np.concatenate([b[:, sl][:, :1], bb[:, :-1]], axis=1)),
-                              t[:, sl] + 1)
+        t[:, sl] = np.maximum.accumulate(t[:, sl], axis=1)
+        b[:, sl] = np.maximum(np.minimum.accumulate(b[:, sl], axis=1), t[:, sl] + 1)
         is_open[:, sl] = op
     return t, b, is_open
 
