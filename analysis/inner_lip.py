@@ -50,8 +50,14 @@ Per frame and column ``x``:
    in: open only where every column from ``CORNER`` W in to it is open, and tapering (walking
    outwards the top never rises, the bottom never falls: the inner edges converge on the corner;
    a shadow beside a corner, or a walk that runs off into the cheek or up a lip's outer border,
-   made a blob or a spur there that set the opening's height) (:func:`_corner_envelope`); the
-   edges are median-filtered across columns.
+   made a blob or a spur there that set the opening's height) (:func:`_corner_envelope`);
+   a closed stretch of at most ``BRIDGE`` W between two abrupt walls (within ``WALL_NEAR`` W of
+   it on each side a column at least ``WALL`` W open beyond the rest gap) where every column
+   shows something other than lip (a seed ``MIN_CONTRAST`` darker than the lips; colour: or
+   ``HUE_ROWS`` W of teeth hue between the walls' edges) is teeth meeting across the opening,
+   the walks stopped on them: it is opened, its edges interpolated between the walls
+   (:func:`_bridge_walls`; lips that touch taper to the contact and are lip throughout, so they
+   still split an opening); the edges are median-filtered across columns.
 
 The open columns' intervals, less ``REST_TAKE`` of the rest gap (half from each edge), form the
 opening mask, measured like the threshold's mask (top-level
@@ -121,9 +127,19 @@ of the pixels between the labelled edges lie within 10 grey levels of the two li
 lower edge median 0.011 W too low (our bottom is below the label's), a tenth 0.06 W too high. The 44 frames off by more than 0.05 W (28 under, 16
 over) are spread over 19 of the 20 clips (at most 7, 082_aud, whose mouth never closes): no
 single rule of this walk moves them. With ``--box auto`` (its
-close-up corners, :mod:`analysis.autobox`), now: median 0.017, p90 0.085, bias -0.00,
-open/closed 0.92 (135/146), 38 frames off by more than 0.05 W; per clip in
-``benchmarks/bench_analysis.py --labels``. The tapering corner envelope (step 5; before, the
+close-up corners, :mod:`analysis.autobox`), now: median 0.017, p90 0.078, bias -0.00,
+open/closed 0.92 (135/146), 38 frames off by more than 0.05 W; labelled box 0.022 / 0.123 /
+0.88; per clip in ``benchmarks/bench_analysis.py --labels``. The bridges over teeth (step 5)
+gave: auto box p90 0.085 -> 0.078, median 0.017 -> 0.017 (0.0165 -> 0.0169), labelled box
+p90 0.128 -> 0.123; seven labelled frames change, five for the better (018_xaud f243 -0.133 ->
+-0.075, three openings -> one; 055_aud f388 -0.144 -> -0.097; 051_aud f147 -0.101 -> -0.083;
+049_aud f96, 080_aud f319 by 0.01), two by about +0.01 W (060_aud f290: three openings -> one,
+which is what the frame shows, 063_aud f124); GRID r unchanged within 0.005 (brbk7n with the
+FaceMesh box 0.893 -> 0.894), the TaL close-up unchanged. ``WALL`` 0.05 / 0.07 / 0.10: auto
+box median 0.018 / 0.017 / 0.017, p90 0.078 / 0.078 / 0.085 (frames over 0.05 W 37 / 38 / 38);
+``BRIDGE`` 0.3 instead of 0.2: the same figures.
+Without the lip test (any closed stretch between walls) brbk7n's FaceMesh-box r reached 0.92,
+but lips touching (a lip-coloured bridge) no longer split an opening. The tapering corner envelope (step 5; before, the
 edges were only held within the extremes of the columns further in) gave these: auto box median
 0.020 -> 0.017, p90 0.089 -> 0.085, frames over 0.05 W 41 -> 38 (052_aud f104 +0.164 -> +0.136,
 063_aud f193 +0.225 -> +0.139, 005_xaud f278 +0.074 -> +0.033), labelled box 0.022 / 0.129 ->
@@ -198,6 +214,9 @@ MIN_CONTRAST = 10.0
 MIN_GAP = 0.01
 EDGE = 0.03
 CORNER = 0.15
+BRIDGE = 0.2
+WALL = 0.07
+WALL_NEAR = 0.03
 TEETH_DIP = 8.0
 TEETH_GAIN = 5.0
 TEETH_MIN = 0.02
@@ -393,7 +412,9 @@ def _prepared(model: LipModel, h: int, w: int) -> dict:
     half = 0.5 * REST_TAKE * rg
     c.update(rg=rg, need=need.astype(np.float32), allowed=allowed, half=half,
              hole=max(1, int(round(HOLE * W))), med_k=5 if W >= 200 else 3,
-             min_run=MIN_RUN * W, corner=int(round(CORNER * W)))
+             min_run=MIN_RUN * W, corner=int(round(CORNER * W)),
+             bridge=int(round(BRIDGE * W)), wall=WALL * W,
+             wall_near=max(1, int(round(WALL_NEAR * W))))
     model._cache[(h, w)] = c
     return c
 
@@ -606,6 +627,56 @@ def _corner_envelope(t: np.ndarray, b: np.ndarray, is_open: np.ndarray, e: int):
     return t, b, is_open
 
 
+def _bridge_walls(is_open, top, bottom, gap, dark, hh, n, w1, c):
+    """Closed stretches of at most ``BRIDGE`` W between two open columns that both stand at
+    least ``WALL`` W open (abrupt walls, not lips tapering to touch) are opened, their edges
+    interpolated linearly between the two walls, where every column of the stretch shows
+    something other than lip between those edges: a seed ``MIN_CONTRAST`` darker than the lips
+    (grey: the dark line between upper and lower teeth), or on colour video that or at least
+    ``HUE_ROWS`` W of teeth-hued pixels; lips touching are lip throughout. ``is_open``: the flat
+    (n (w + 1) + 1,) columns with separators (changed in place); ``top``, ``bottom``, ``gap``,
+    ``dark``: (n, w); ``hh``: (n, h, w) hue boxes or None. Returns the new ``top``, ``bottom``."""
+    a, b = _runs(~is_open)
+    end = is_open.shape[0] - 1
+    ok = (a % w1 != 0) & (b % w1 != 0) & (b < end) & (a // w1 == b // w1)
+    ok &= (b - a) <= c["bridge"]
+    if not ok.any():
+        return top, bottom
+    a, b = a[ok], b[ok]
+    fr, ca, cb = a // w1, a % w1 - 2, b % w1 - 1  # frame, wall columns left and right (in (n, w))
+    m = c["wall_near"]
+    w = gap.shape[1]
+    # each wall: the most open column within ``WALL_NEAR`` W of the stretch (the columns right
+    # next to it may be the weakly open ones of the hysteresis)
+    xl = np.clip(ca[:, None] - np.arange(m), 0, w - 1)
+    xr = np.clip(cb[:, None] + np.arange(m), 0, w - 1)
+    gl, gr = gap[fr[:, None], xl], gap[fr[:, None], xr]
+    jl, jr = np.argmax(gl, axis=1), np.argmax(gr, axis=1)
+    k = np.arange(len(fr))
+    walls = np.minimum(gl[k, jl], gr[k, jr]) >= c["wall"]
+    if not walls.any():
+        return top, bottom
+    top = top.astype(np.float32).copy()
+    bottom = bottom.astype(np.float32).copy()
+    for f, x0, x1 in zip(fr[walls], xl[k, jl][walls], xr[k, jr][walls]):
+        u = np.arange(1, x1 - x0, dtype=np.float32) / (x1 - x0)
+        tt = top[f, x0] + u * (top[f, x1] - top[f, x0])
+        bb = bottom[f, x0] + u * (bottom[f, x1] - bottom[f, x0])
+        seen = dark[f, x0 + 1 : x1]
+        if hh is not None and not seen.all():
+            rows = c["rows"]
+            inside = (rows >= tt[None, :]) & (rows < bb[None, :])
+            low = (hh[f][:, x0 + 1 : x1] <= c["hue_low8"][x0 + 1 : x1]) & inside
+            seen = seen | (low.sum(axis=0) >= c["low_rows"])
+        if not seen.all():
+            continue
+        top[f, x0 + 1 : x1] = tt
+        bottom[f, x0 + 1 : x1] = bb
+        i0 = f * w1 + x0 + 2  # the flat index of column x0 + 1
+        is_open[i0 : i0 + (x1 - x0 - 1)] = True
+    return top, bottom
+
+
 def lip_mask(grey: np.ndarray, model: LipModel, hue: np.ndarray | None = None) -> np.ndarray:
     """The opening between the lips: (h, w) uint8, 255 inside (module rule); a stack (n, h, w) of
     boxes gives (n, h, w) masks (the same, faster per box)."""
@@ -653,6 +724,8 @@ def lip_mask(grey: np.ndarray, model: LipModel, hue: np.ndarray | None = None) -
         d[a[fill]] = 1
         d[b[fill]] -= 1
         is_open |= np.cumsum(d[:-1]) > 0
+    if BRIDGE > 0:
+        top, bottom = _bridge_walls(is_open, top, bottom, gap, contrasted, hh, n, w1, c)
     is_open = is_open[:-1].reshape(n, w1)[:, 1:]
     # the opening's rows: REST_TAKE of the rest gap is taken off, half from each edge (the whole
     # of it decides open or closed; taking all of it off the height biases heights by -0.02 W on

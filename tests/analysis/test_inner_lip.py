@@ -162,6 +162,42 @@ def test_drawn_grey_shadow_beside_a_corner_is_not_an_opening(w):
     assert (c.count == 0).all(), c.count
 
 
+@pytest.mark.parametrize("w", [120, 200])
+@pytest.mark.parametrize("teeth", [True, False])
+def test_drawn_grey_teeth_across_the_opening_do_not_split_it(w, teeth, monkeypatch):
+    """Grey video, a crease about 0.02 W thick at rest; then an opening crossed in its middle
+    (0.12 W) by upper and lower teeth as grey as the lips, with a dark line as thick as the crease
+    between them: the walk stops at the teeth there, so those columns measure the rest gap, but
+    the stretch is bridged (abrupt walls on both sides, a dark seed in every column): one opening
+    (two without the bridge rule). The same stretch filled with lip grey, no dark line, is the
+    lips touching: two openings."""
+    from analysis import inner_lip
+
+    g = int(0.11 * w)
+    frames, box, _ = drawn_grey(w, 8, [g], teeth=False)
+    _, _, _, cx, cy = drawn_layout(w)
+    k = max(3, round(0.02 * w))
+    grey = [cv2.cvtColor(f, cv2.COLOR_BGR2GRAY) for f in frames]
+    for im in grey[:8]:
+        cv2.line(im, (cx - w // 2 + 4, cy), (cx + w // 2 - 4, cy), G_CREASE, k)
+    img, half = grey[-1], int(0.06 * w)
+    sub = img[cy - g - 2 : cy + g + 3, cx - half : cx + half]
+    if teeth:
+        sub[sub == G_CAVITY] = G_TEETH - 10
+        img[cy - k // 2 : cy - k // 2 + k, cx - half : cx + half] = G_CREASE
+    else:
+        sub[:] = G_LIP
+    frames = [cv2.cvtColor(im, cv2.COLOR_GRAY2BGR) for im in grey]
+    c = extract(frames, box=box, fps=60, method="lips")
+    assert (c.count[:8] == 0).all()
+    assert c.count[-1] == (1 if teeth else 2), c.count
+    monkeypatch.setattr(inner_lip, "BRIDGE", 0.0)
+    c0 = extract(frames, box=box, fps=60, method="lips")
+    assert c0.count[-1] == 2
+    if teeth:  # the teeth's stretch counts as opening
+        assert c.total_area[-1] > c0.total_area[-1] + 0.5 * (2 * half) * (2 * g) / w**2
+
+
 # ---------------------------------------------------------------- tal80dlc: hand labels, time stamps
 
 
@@ -205,10 +241,11 @@ def test_tal80dlc_heights_against_hand_labels(tal80dlc):
     print(f"lips: median |e| {np.median(e):.4f} p90 {np.percentile(e, 90):.4f} agree {agree.mean():.3f}; "
           f"threshold: {np.median(e_thr):.4f} {np.percentile(e_thr, 90):.4f} {agree_thr.mean():.3f}")
     assert len(e) >= 140
-    # measured: lips 0.022 / 0.129 / 0.884 (before the corner and teeth rules 0.028 / 0.139 /
-    # 0.884), threshold 0.116 / 0.231 / 0.603 (issue 11's targets: 0.02 / 0.05 / 0.95, not
-    # reached: teeth shown at rest, lower teeth as grey as the lips, see inner_lip)
-    assert np.median(e) <= 0.024 and np.percentile(e, 90) <= 0.135 and agree.mean() >= 0.87
+    # measured: lips 0.022 / 0.123 / 0.884 (before the tapering corners and the bridges over
+    # teeth 0.022 / 0.129 / 0.884; before the corner and teeth rules 0.028 / 0.139 / 0.884),
+    # threshold 0.116 / 0.231 / 0.603 (issue 11's targets: 0.02 / 0.05 / 0.95, not reached:
+    # teeth shown at rest, lower teeth as grey as the lips, see inner_lip)
+    assert np.median(e) <= 0.024 and np.percentile(e, 90) <= 0.13 and agree.mean() >= 0.87
     assert np.median(e) < 0.3 * np.median(e_thr) and agree.mean() > agree_thr.mean() + 0.25
 
 
@@ -221,9 +258,10 @@ def test_tal80dlc_heights_with_the_auto_box(tal80dlc):
         curves[name] = (rows, None, {"lips": c["auto"]})
     e, agree = label_errors(curves, "lips")
     print(f"lips, auto box: median |e| {np.median(e):.4f} p90 {np.percentile(e, 90):.4f} agree {agree.mean():.3f}")
-    # measured 0.020 / 0.089 / 0.925 (before the auto box's texture rule and central closedness
-    # region 0.020 / 0.089 / 0.884; before the corner and teeth rules 0.021 / 0.100 / 0.897)
-    assert np.median(e) <= 0.021 and np.percentile(e, 90) <= 0.095 and agree.mean() >= 0.90
+    # measured 0.017 / 0.078 / 0.925 (before the tapering corners and the bridges over teeth
+    # 0.020 / 0.089 / 0.925; before the auto box's texture rule and central closedness region
+    # 0.020 / 0.089 / 0.884; before the corner and teeth rules 0.021 / 0.100 / 0.897)
+    assert np.median(e) <= 0.019 and np.percentile(e, 90) <= 0.083 and agree.mean() >= 0.90
 
 
 def test_tal80dlc_auto_box_is_on_the_mouth(tal80dlc):
