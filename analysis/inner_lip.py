@@ -154,7 +154,7 @@ frames is measured open (063_aud, 049_aud, 051_aud; the largest opening's height
 bounding box's, so a tilt adds to it), and the calibration's rest frames hold frames a little
 open on clips that rarely close (006_xaud with the auto box: openings of 0.1 W missed). GRID (colour, ~45 px mouths), Pearson r of the total area with
 FaceMesh's inner-lip area, auto box / FaceMesh-corner box: 0.91-0.99 / 0.89-0.99 on the ten
-clips other than the moustached swiz3n (0.29 / 0.39; 0.31 / 0.40 before the corner rule), median 0.96 / 0.97 (below 0.9: brbk7n
+clips other than the moustached swiz3n (0.30 / 0.40; 0.29 / 0.39 before the bridges over teeth, 0.31 / 0.40 before the corner rule), median 0.96 / 0.97 (below 0.9: brbk7n
 0.89 with the FaceMesh box); the threshold 0.25-0.79 / 0.29-0.83. Where the darkest pixel of a
 colour column has no lip on both sides (the shadow under the lower lip, or dark lips around
 bright teeth), the least red pixel of the band (teeth) is the seed instead, and a lip there is

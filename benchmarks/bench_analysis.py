@@ -27,7 +27,8 @@ Accuracy (``--labels``): per clip, both methods against the references of issue 
   aperture, both over the labelled mouth width (median and 90th percentile of |error|, median
   signed error, open/closed agreement with the label's ``open``), with the box from the labelled
   corners and with ``--box auto`` (and the auto box's width against the labelled corner
-  distance on rest frames);
+  distance on rest frames), then, for the lips method with the auto box, every frame off by more
+  than 0.05 W or whose open/closed disagrees with the label (clip, frame, label, error, count);
 * GRID: Pearson r of the total opening area with FaceMesh's inner-lip area, auto box and box
   from the FaceMesh corners;
 * the TaL close-up with the defaults: width at frame 156, frames 16 and 96, rest frames.
@@ -210,6 +211,7 @@ def labels() -> int:
     allerr = {(m, k): [] for m in METHODS for k in ("label", "auto")}
     allagree = {key: [] for key in allerr}
     boxw = []
+    worst = []  # lips, auto box: (clip, frame, label / W, error, agrees, count)
     hdr = "clip       frames | " + " | ".join(f"{m:>9} {k:<5} med|e|  p90|e|  bias  agree" for m in METHODS for k in ("label", "auto"))
     print(hdr + " | auto box w/W-1")
     for name in names:
@@ -229,6 +231,8 @@ def labels() -> int:
                     lab = max(float(r[k]) for k in ("aperture_left_px", "aperture_mid_px", "aperture_right_px"))
                     e.append(c.height[i] * c.mouth_width_px / W - lab / W)
                     a.append(bool(int(r["open"])) == bool(c.count[i] > 0))
+                    if m == "lips" and kind == "auto" and (abs(e[-1]) > 0.05 or not a[-1]):
+                        worst.append((name, i, lab / W, e[-1], a[-1], int(c.count[i])))
                 e = np.array(e)
                 allerr[m, kind] += e.tolist()
                 allagree[m, kind] += a
@@ -248,6 +252,10 @@ def labels() -> int:
     print(f"{'ALL':<10} {len(allerr['lips', 'label']):>6} | " + " | ".join(cells)
           + f" | within 5 %: {(bw <= 0.05).sum()}/{len(bw)}, median {np.median(bw):.2f}")
     print("(issue 11 targets: median |e| <= 0.02, p90 <= 0.05, agreement >= 0.95, auto box within 5 %)")
+    off = [x for x in worst if abs(x[3]) > 0.05]
+    print(f"lips, auto box: {len(off)} frames off by more than 0.05 W ({sum(x[3] < 0 for x in off)} too low), "
+          f"{sum(not x[4] for x in worst)} open/closed disagreements; clip frame label/W error [count, x = disagrees]:")
+    print("  " + "; ".join(f"{n} f{i} {lab:.3f} {err:+.3f} [{k}{'' if ok else ' x'}]" for n, i, lab, err, ok, k in worst))
 
     print("\nGRID: Pearson r of the total opening area with FaceMesh's inner-lip area (target >= 0.9)")
     print("clip      " + "  ".join(f"{m:>9}/{k:<8}" for m in METHODS for k in ("auto", "facemesh")))

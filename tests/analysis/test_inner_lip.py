@@ -24,7 +24,7 @@ LABELLED = ["005_xaud", "006_xaud", "018_xaud", "042_sil", "043_sil", "048_aud",
             "065_aud", "076_aud", "080_aud", "082_aud"]
 FACEMESH = ["bbaf2n", "bbbm2p", "brbk7n", "lbax4n", "lwbsza", "pbbp4p", "pbib8p", "pwij3p", "sbbbzp",
             "swiz3n", "swwp2s"]
-KNOWN_FAILURE = {"swiz3n": "moustached speaker: r = 0.29 (auto box) and 0.39 (FaceMesh box); the threshold method fails too (-0.28, -0.25)"}
+KNOWN_FAILURE = {"swiz3n": "moustached speaker: r = 0.30 (auto box) and 0.40 (FaceMesh box); the threshold method fails too (-0.28, -0.25)"}
 
 
 def read_rows(path):
