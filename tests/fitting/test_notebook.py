@@ -37,11 +37,10 @@ def test_fit_real_video_notebook(shared, tmp_path, monkeypatch):
     monkeypatch.setenv("JAXLIPS_NOTEBOOK_RESULTS", str(results))
     monkeypatch.setenv("JAXLIPS_NOTEBOOK_OUT", str(tmp_path / "out"))
     nb = nbformat.read(NOTEBOOK, as_version=4)
-    # the test's own parameters, appended to the notebook's parameter cell: a looser tolerance on the
-    # fitted log values (3 %, still well below this clip's standard errors of tens of per cent) for
-    # time (measured: 169 s for the notebook against 209 s at the notebook's 1e-2, loss 0.210 vs 0.205)
-    assert "TOLERANCE =" in nb.cells[1].source
-    nb.cells[1].source += "\nTOLERANCE = 3e-2  # set by tests/fitting/test_notebook.py"
+    # the notebook as it is, with its own parameters: the test's looser tolerance of earlier sessions (3e-2, for
+    # time) ended in a poorer minimum after the lips method's change b0d089d (loss 1.62, non-sticky only 1.18x
+    # further; 1e-2 and 3 starts: 0.437, 2.25x)
+    assert "TOLERANCE =" in nb.cells[1].source and "STARTS = 3" in nb.cells[1].source
     client = nbclient.NotebookClient(
         nb, timeout=CELL_TIMEOUT_S, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}
     )
@@ -78,6 +77,8 @@ def test_fit_real_video_notebook(shared, tmp_path, monkeypatch):
     sticky, nonsticky = sum(r["l2_sticky"].values()), sum(r["l2_nonsticky"].values())
     assert all(math.isfinite(v) for v in (*r["l2_sticky"].values(), *r["l2_nonsticky"].values()))
     assert sticky < nonsticky, (r["l2_sticky"], r["l2_nonsticky"])
+    # and clearly (measured 2.25x, the paper ~2.7x; one LM start after b0d089d ended at 1.19x)
+    assert nonsticky > 1.5 * sticky, (r["l2_sticky"], r["l2_nonsticky"])
     assert r["l2_ratio_nonsticky_over_sticky"] == pytest.approx(nonsticky / sticky, rel=1e-9)
 
     # the L2 distances, independently: analysis.l2_distance on the curves the notebook wrote
