@@ -34,6 +34,23 @@ measurements), the three misses rerun: (0.05, 80) +2.6 / −0.4 (z +0.3 / −0.2
 5 % again; (0.07, 50) −9.2 / −20.9 (z −1.3 / −1.6), fit 0.098 against 0.025 at the truth; (0.13, 160)
 +9.0 / +7.7, unchanged.
 
+Session 24 (100c0c5: the lips method's corner taper and teeth bridges of b0d089d, nothing in the fit
+changed), all twelve, six at a time on each core (one XLA thread each; error %, z):
+
+    0.10,  60   -0.8 / -4.2  (z -0.2 / -1.0)        0.16, 110   +2.2 / -0.2  (z +0.5 / -0.1)
+    0.06, 120   +2.6 / -0.3  (z +0.4 / -0.2)        0.085, 75   +2.7 / -0.1  (z +0.4 / -0.0)
+    0.14,  40   +2.5 / +1.6  (z +0.2 / +0.0)        0.11,  30   +2.2 / -0.5  (z +0.2 / -0.0)
+    0.05,  80   -1.9 / -1.5  (z -0.4 / -1.1)        0.07,  50   -12.1 / -24.7 (z -1.0 / -1.0)  miss
+    0.12,  90   +1.1 / +1.7  (z +0.4 / +0.4)        0.13, 160   +11.2 / +8.7  (z +1.0 / +5.2)  miss
+    0.09, 150   +14.5 / +19.6 (z +3.1 / +8.7) miss  0.045, 200  +2.1 / -0.6  (z +0.6 / -0.4)
+
+Within 5 % in both: 9 of 12 (10 before); the truth within 2.5 SE: 10 of 12 (12 before): (0.09, 150),
++2.0 / -0.2 until then, now ends in another basin (fit loss 0.043 against 0.026 at the truth), and
+(0.13, 160)'s evaporation error bar shrank to 2.7 /s (z +5.2). Every miss ends above the truth's loss:
+the optimiser's, not the model's. The analysis change is kept for what it does on real video (issue
+#11; the README's TaL fit: loss 0.198 -> 0.151, both parameters determined); the coverage study
+(``coverage_study.py``) was not rerun after it and is the measure to look at next.
+
 Session 23, why the misses stay (measured on this script's videos, coarse mesh, float32):
 - The measurement model's bias is not the cause. At the truth the model's open mouth measured 0.02 W
   narrower, ~0.01 W lower and 0.006–0.018 W² smaller than the analysis did, on every video

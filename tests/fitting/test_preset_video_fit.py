@@ -30,9 +30,9 @@ import pytest
 
 #: (glue strength, evaporation rate /s): both away from the defaults (0.08, 0 /s), one stronger and
 #: drying fast, one stronger still and drying slowly. Measured (``benchmarks/preset_recovery.py``, the
-#: same commands, one XLA thread as here): 0.124 ± 0.0062 (+3.3 %, z +0.6), 93.8 ± 2.3 /s (+4.3 %,
-#: z +1.7); (0.14, 40): 0.1422 ± 0.0061 (+1.6 %, z +0.4), 39.5 ± 5.5 /s (−1.4 %, z −0.1). Before the
-#: search aligned every grid point's onset: +1.7 / −1.6 % and +2.6 / −0.0 %.
+#: same commands, one XLA thread as here; session 24, after the lips method's b0d089d):
+#: 0.1214 ± 0.0035 (+1.1 %, z +0.4), 91.5 ± 4.1 /s (+1.7 %, z +0.4); (0.14, 40): 0.1435 ± 0.023
+#: (+2.5 %, z +0.2), 40.6 ± 15 /s (+1.6 %, z +0.0). Session 23: +3.3 / +4.3 % and +1.6 / −1.4 %.
 PAIRS = ((0.12, 90.0), (0.14, 40.0))
 
 
