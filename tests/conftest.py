@@ -67,7 +67,7 @@ if _CLASSIC:
 #: loadfile), so the short modules fill in at the end: longest-first list scheduling.
 LONG_MODULES = (
     "test_preset_video_fit.py", "test_readme_fit.py", "test_corpus.py", "test_notebook.py", "test_problem_fit.py",
-    "test_search.py", "test_fitting_recovery.py", "test_fitting_recovery_weak_glue.py", "test_saliva_scene.py",
+    "test_search.py", "test_fitting_recovery.py", "test_saliva_scene.py",
     "test_timestep.py", "test_glue_profile_fit.py", "test_inner_lip.py", "test_whole_clip.py",
     "test_render_scenarios.py", "test_codegen.py", "test_render.py", "test_niftysim_reference.py",
 )
