@@ -33,6 +33,7 @@ Every metric is normalised by the natural mouth width W (corner to corner at res
 
 from __future__ import annotations
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
@@ -50,6 +51,7 @@ COUNT_EPSILON = 1e-3
 
 
 
+@eqx.filter_jit
 def profile_metrics(
     outline: MouthOutline,
     positions: Float[ArrayLike, "N 3"],

@@ -9,6 +9,7 @@ intact saliva strand its front quad; opening = not covered by any. :func:`raster
 
 from __future__ import annotations
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
@@ -49,6 +50,7 @@ def _signed_distance(p: Array, poly: Array) -> Array:
     return jnp.where(_inside(p, a, b), d, -d)
 
 
+@eqx.filter_jit
 def raster_mask(
     outline: MouthOutline,
     positions: Float[ArrayLike, "N 3"],
@@ -75,6 +77,7 @@ def raster_mask(
     return mask * jnp.prod(1.0 - cover, axis=0)
 
 
+@eqx.filter_jit
 def raster_metrics(
     outline: MouthOutline,
     positions: Float[ArrayLike, "N 3"],
