@@ -41,9 +41,12 @@ def client(tmp_path_factory):
 
     from fitting.corpus import WORKER_ENV
 
-    # one compilation cache for the module's fits (fit_many's default is one per corpus folder)
+    # one compilation cache for the module's fits (fit_many's default is one per corpus folder). One
+    # worker: the suite's worker pins it to one core, where two workers compiled the same programs side
+    # by side (the module 77.5 s with two workers, 44.6 s with one, one core, one after the other); the
+    # killed worker's nanny starts a new one, which runs the clip again
     env = {**WORKER_ENV, "JAX_COMPILATION_CACHE_DIR": str(tmp_path_factory.mktemp("xla-cache"))}
-    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, env=env, dashboard_address=None)
+    cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=True, env=env, dashboard_address=None)
     c = Client(cluster)
     yield c
     c.close()
@@ -136,7 +139,7 @@ def _fit_many_killing_a_worker(client, clips, out):
 
 
 def test_corpus_with_a_killed_worker_then_reruns(clips, client, tmp_path):
-    """3 clips (2 good, 1 unreadable) on 2 workers, one worker killed mid-fit: 3 rows, both good clips
+    """3 clips (2 good, 1 unreadable), the worker killed mid-fit (its nanny starts another): 3 rows, both good clips
     complete; a rerun after completion submits nothing; after an interruption, only the clip whose
     result is missing."""
     good, bad = clips
