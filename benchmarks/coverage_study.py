@@ -17,7 +17,7 @@ fits, with and without that term: the coverage is the share of clips whose truth
 A clip already in ``--out`` is not fitted again; ``--add-shifts`` (with ``--part``) adds the
 systematic shifts to clips fitted without them.
 
-Measured (this code, 2-core CPU, float32, coarse mouth; clips 0–19 fitted first, 20–39 afterwards):
+Measured at 9ec1148 (2-core CPU, float32, coarse mouth; clips 0–19 fitted first, 20–39 afterwards):
 
     share within ±2 SE     glue strength   evaporation rate
     hac                    75 %            62 %
@@ -31,6 +31,25 @@ Measured (this code, 2-core CPU, float32, coarse mouth; clips 0–19 fitted firs
 (median). Four fits ended in another basin of the loss (clips 13, 28, 34: 12–28 % off in glue;
 clip 25: 11 %), the start search and its three LM runs having missed the truth's; they are most of
 the misses left.
+
+Measured again at 3c31397 (session 25: after the lips method's corner taper and teeth bridges of
+b0d089d, which change every clip's curves; one core, one XLA thread), clips 0–39 and then 20 more,
+40–59, fitted afterwards as a held-out check (``--clips 60``):
+
+    share within ±2 SE     clips 0-39   clips 40-59   all 60
+    hac                    70 / 65 %                  77 / 70 %
+    ar1                    62 / 55 %                  72 / 60 %
+    gauss-newton           45 / 45 %                  53 / 48 %
+    hac+render (default)   92 / 82 %    95 / 90 %     93 / 85 %   (glue strength / evaporation rate)
+    ar1+render             92 / 80 %                  93 / 83 %
+    gauss-newton+render    90 / 78 %                  92 / 82 %
+
+|relative error| median 0.8 % (glue) and 0.5 % (evaporation); 60/60 converged; 37 s per clip
+(median). Five fits ended in another basin (clips 13, 28, 34, 40, 44: 8–54 % off in one or both,
+|z| 4.6–13.8), the rest of the misses are evaporation rates 2.0–3.1 SE off (clips 25, 32, 35, 39).
+Not adopted: a Student-t factor on the error bars for the three renders' degrees of freedom
+(Welch–Satterthwaite with the residuals' part): 82 → 85 % on clips 0–39 (clip 39 only), nothing on
+the held-out 40–59, and 10–60 % wider bars on the clips already covered.
 """
 
 from __future__ import annotations

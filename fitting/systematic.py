@@ -27,6 +27,9 @@ Newey–West errors alone. The rule was set on the first 20 clips (one render at
 85 %, the three phases 95 % and 90 %); the other 20, fitted afterwards, gave 85 % and 80 %. Four of
 the 40 fits ended 11–28 % off in another basin of the loss (the start search and the three LM runs
 missed the truth's), which no error bar from the end point can see: they are most of what is left.
+Measured again after the lips method's change of every clip's curves (session 25), on 60 clips (the
+40 and 20 more fitted afterwards): 93 % and 85 % (held-out 40–59: 95 % and 90 %), against 77 % and
+70 % without this term; five fits in another basin, 8–54 % off.
 
 Cost: K renders (a simulation, the hard rasteriser, the OpenCV extraction) and K Jacobians, once at
 the end of a fit. Measured on the built-in demo (coarse mouth, 49 frames, the second of two runs of
