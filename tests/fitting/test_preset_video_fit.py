@@ -10,13 +10,17 @@ the evaporation lowers their threshold, LM refines through curves smoothed over 
 insets (``fitting.measurement.LIPS_INSET_PX``). Measured before these (0.1, 60): glue +31 %,
 evaporation 231 /s (5.7 SE off); with all but the last, (0.06, 120) came back +20 % / +34 %.
 
-Two pairs, each rendered and fitted by the command line's own entry point
+One pair, rendered and fitted by the command line's own entry point
 (``jaxlips.cli.main(["simulate", …])`` then ``main(["fit", …])``, exactly the arguments a user
-types), both in one process of their own: float32 as a user runs them (under this suite's 64-bit mode
-LM's arithmetic differs: the rugged loss of a (0.1, 60) clip ended at -8.7 % in the evaporation rate
-where the command ends at -2.5 %), and the second pair reuses the programs the first one compiled (the
-same mesh, rate and window length). ``benchmarks/preset_recovery.py`` fits twelve pairs, with the
-figures in its docstring.
+types), in one process of its own: float32 as a user runs it (under this suite's 64-bit mode LM's
+arithmetic differs: the rugged loss of a (0.1, 60) clip ended at -8.7 % in the evaporation rate where
+the command ends at -2.5 %). One pair is what the issue's must-hold asks of this chain (a video of
+``jaxlips simulate single`` with values of our choice); its "at least two pairs rendered, extracted
+and fitted" are the whole-chain recovery test's (``test_fitting_recovery.py``: the issue's "render
+and fit the same way"). Until session 25 this test fitted a second pair, (0.14, 40): +2.5 / +1.6 %,
+z +0.2 / +0.0, for 85 s of the suite's CPU, which then ran 9 min 50 s from a clean clone against the
+10 minutes allowed. ``benchmarks/preset_recovery.py`` fits twelve pairs, with the figures in its
+docstring.
 """
 
 from __future__ import annotations
@@ -28,15 +32,15 @@ import textwrap
 
 import pytest
 
-#: (glue strength, evaporation rate /s): both away from the defaults (0.08, 0 /s), one stronger and
-#: drying fast, one stronger still and drying slowly. Measured (``benchmarks/preset_recovery.py``, the
-#: same commands, one XLA thread as here; session 24, after the lips method's b0d089d):
-#: 0.1214 ± 0.0035 (+1.1 %, z +0.4), 91.5 ± 4.1 /s (+1.7 %, z +0.4); (0.14, 40): 0.1435 ± 0.023
-#: (+2.5 %, z +0.2), 40.6 ± 15 /s (+1.6 %, z +0.0). Session 23: +3.3 / +4.3 % and +1.6 / −1.4 %.
-PAIRS = ((0.12, 90.0), (0.14, 40.0))
+#: (glue strength, evaporation rate /s): away from the defaults (0.08, 0 /s), stronger glue drying
+#: fast. Measured (``benchmarks/preset_recovery.py``, the same commands, one XLA thread as here; session
+#: 24, after the lips method's b0d089d): 0.1214 ± 0.0035 (+1.1 %, z +0.4), 91.5 ± 4.1 /s (+1.7 %, z +0.4);
+#: session 23: +3.3 / +4.3 %. (The pair dropped in session 25, (0.14, 40), has an evaporation error bar of
+#: ±15 /s, 37 %: a weaker check of the 2.5 SE bound than this pair's 4.5 %.)
+PAIRS = ((0.12, 90.0),)
 
 
-def test_single_preset_videos_are_fitted_with_the_default_options(tmp_path):
+def test_a_single_preset_video_is_fitted_with_the_default_options(tmp_path):
     script = textwrap.dedent(f"""
         import sys
         from jaxlips.cli import main
