@@ -64,6 +64,8 @@ def test_fit_real_video_notebook(shared, tmp_path, monkeypatch):
         assert r["stderr"][n] is not None and math.isfinite(r["stderr"][n]), (n, r["stderr"])
     for n in ("glue_strength", "evaporation_rate", "muscle_gain"):
         assert r["values"][n] > 0, (n, r["values"])
+    # a video is fitted as jaxlips fit fits it: the ramp's duration a nuisance of both models, from the presets' 0.25 s
+    assert 0 < r["values"]["rise"] < 1 and "rise" in r["nonsticky"]["values"], (r["values"], r["nonsticky"]["values"])
 
     # the fit converged (optimistix's termination test, or the trust region below the tolerance on θ)
     assert r["converged"] is True, r["sticky"]["message"]
@@ -77,7 +79,8 @@ def test_fit_real_video_notebook(shared, tmp_path, monkeypatch):
     sticky, nonsticky = sum(r["l2_sticky"].values()), sum(r["l2_nonsticky"].values())
     assert all(math.isfinite(v) for v in (*r["l2_sticky"].values(), *r["l2_nonsticky"].values()))
     assert sticky < nonsticky, (r["l2_sticky"], r["l2_nonsticky"])
-    # and clearly (measured 2.25x, the paper ~2.7x; one LM start after b0d089d ended at 1.19x)
+    # and clearly (measured 1.77x with jaxlips fit's model and stages, session 25; the paper ~2.7x; the demo's
+    # model fitted with one LM start after b0d089d ended at 1.19x)
     assert nonsticky > 1.5 * sticky, (r["l2_sticky"], r["l2_nonsticky"])
     assert r["l2_ratio_nonsticky_over_sticky"] == pytest.approx(nonsticky / sticky, rel=1e-9)
 
