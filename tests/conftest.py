@@ -61,15 +61,17 @@ if _CLASSIC:
     jax.devices()  # the CPU backend reads XLA_FLAGS now, once
     os.environ["XLA_FLAGS"] = _flags
 
-#: The modules that take longest, longest first (measured: ``pytest --durations=60`` on 2 cores, the
-#: seconds each module's tests took on their worker, session 21: 197, 102, 69, 64, 59, 53, 51, 43, 37,
-#: 33, 26, 26, 26, 26, 23, 15, 15). They are handed out first, one module per worker (pytest-xdist's
-#: loadfile), so the short modules fill in at the end: longest-first list scheduling.
+#: The modules that take longest, longest first (measured: ``pytest --durations`` on 2 cores, the seconds
+#: each module's tests took on their worker, session 25, in place and from a clean clone: the notebook
+#: 96-117, the preset video 115-120, the README's fit 91-115, the recovery fits 80-86, then 37-60 each for
+#: the problem, time-step, search, saliva-scene and corpus modules). They are handed out first, one module
+#: per worker (pytest-xdist's loadfile), so the short modules fill in at the end: longest-first list
+#: scheduling.
 LONG_MODULES = (
-    "test_preset_video_fit.py", "test_readme_fit.py", "test_corpus.py", "test_notebook.py", "test_problem_fit.py",
-    "test_search.py", "test_fitting_recovery.py", "test_saliva_scene.py",
-    "test_timestep.py", "test_glue_profile_fit.py", "test_inner_lip.py", "test_whole_clip.py",
-    "test_render_scenarios.py", "test_codegen.py", "test_render.py", "test_niftysim_reference.py",
+    "test_notebook.py", "test_preset_video_fit.py", "test_readme_fit.py", "test_fitting_recovery.py",
+    "test_problem_fit.py", "test_timestep.py", "test_search.py", "test_saliva_scene.py", "test_corpus.py",
+    "test_whole_clip.py", "test_inner_lip.py", "test_glue_profile_fit.py", "test_render_scenarios.py",
+    "test_codegen.py", "test_render.py", "test_niftysim_reference.py",
 )
 
 
