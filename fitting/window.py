@@ -22,7 +22,7 @@ rule (moved here from the research notebook, where it was tuned on the TaL and G
 
 from __future__ import annotations
 
-import dataclasses
+from dataclasses import replace
 
 import numpy as np
 
@@ -98,7 +98,7 @@ def aligned_onset(problem: FitProblem, values: dict[str, float], target: Target,
     fps = problem.scene.fps
     n = int(round(span * fps)) + 1
     # measured as the target was (its work width, insets and gate)
-    probe = dataclasses.replace(target, t=np.arange(n) / fps, values=np.full((3, n), 1e-3), count=np.ones(n, int),
+    probe = replace(target, t=np.arange(n) / fps, values=np.full((3, n), 1e-3), count=np.ones(n, int),
                                 source="probe")
     names = tuple(dict.fromkeys(problem.names + ("onset",)))
     p = make_problem(problem.scene, probe, names)
