@@ -656,8 +656,8 @@ def _bridge_walls(is_open, top, bottom, gap, dark, hh, n, w1, c):
     walls = np.minimum(gl[k, jl], gr[k, jr]) >= c["wall"]
     if not walls.any():
         return top, bottom
-    top = top.astype(np.float32).copy()
-    bottom = bottom.astype(np.float32).copy()
+    top = np.array(top, np.float32)  # copies: the callers' arrays stay as they were
+    bottom = np.array(bottom, np.float32)
     for f, x0, x1 in zip(fr[walls], xl[k, jl][walls], xr[k, jr][walls]):
         u = np.arange(1, x1 - x0, dtype=np.float32) / (x1 - x0)
         tt = top[f, x0] + u * (top[f, x1] - top[f, x0])

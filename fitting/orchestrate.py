@@ -567,7 +567,7 @@ def fit_clip(
     from .problem import OPENING_RISE, VIDEO_NAMES, fit_scene, make_problem
     from .synthetic import synthetic_video
     from .target import Target
-    from .window import ORIGIN_MARGIN, aligned_onset, opening_window, simulation_origin
+    from .window import ORIGIN_MARGIN, aligned_onset, onset_realignment, opening_window, simulation_origin
 
     if out is not None:
         out = Path(out)
@@ -713,11 +713,7 @@ def fit_clip(
     tol = dict(rtol=tolerance, atol=tolerance)
     realign = None
     if "onset" in problem.names and source is not None and not given_onset:
-        def realign(values):  # the search's grid points re-aligned to the video's first opening, as the start
-            onset = aligned_onset(problem, values, target)
-            if onset < origin:  # the muscles would already pull when the simulation starts at rest
-                raise FitError(f"re-aligned onset {onset:.3f} s is before the simulation's start {origin:.3f} s")
-            return {**values, "onset": onset}
+        realign = onset_realignment(problem, target, origin)  # the search's grid points, each at its own onset
     result = fit(problem, start, max_steps=max_steps, search=search, progress=progress,
                  covariance_method=stderr_method, starts=starts, refine=REFINE_BLURS if event else (),
                  realign=realign, polish=event and search, **tol)

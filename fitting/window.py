@@ -32,7 +32,7 @@ from .target import Target
 
 __all__ = [
     "REST_FRAMES", "OPEN_FRAMES", "MIN_WIDTH", "LEAD", "MAX_DURATION", "is_open", "first_opening",
-    "opening_window", "aligned_onset", "ORIGIN_MARGIN", "simulation_origin",
+    "opening_window", "aligned_onset", "onset_realignment", "ORIGIN_MARGIN", "simulation_origin",
 ]
 
 #: closed frames required before an opening counts as the first (the mouth at rest)
@@ -111,6 +111,22 @@ def aligned_onset(problem: FitProblem, values: dict[str, float], target: Target,
     if not opened.any():
         raise FitError(f"{target.source or 'the video'}: no frame wider than {MIN_WIDTH} W to align the onset to")
     return float(target.t[np.argmax(opened)]) - delay
+
+
+def onset_realignment(problem: FitProblem, target: Target, origin: float):
+    """values → values with the onset :func:`aligned_onset` gives for them: what the start search of a
+    video's fit applies to each grid point (``fitting.fit(realign=…)``), so that it compares the saliva
+    pairs each at its own onset. An onset before ``origin``, where ``problem``'s simulation starts at
+    rest (its muscles would already pull there), is refused with a :class:`FitError` (the search then
+    runs the point as it is)."""
+
+    def realign(values: dict[str, float]) -> dict[str, float]:
+        onset = aligned_onset(problem, values, target)
+        if onset < origin:
+            raise FitError(f"re-aligned onset {onset:.3f} s is before the simulation's start {origin:.3f} s")
+        return {**values, "onset": onset}
+
+    return realign
 
 
 def simulation_origin(target: Target, onset: float, margin: float = ORIGIN_MARGIN) -> float:
