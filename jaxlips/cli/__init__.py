@@ -5,7 +5,8 @@ its parser and sets ``func`` on it. Only the command line imports all three pack
 ``analysis``, ``fitting``), and each subcommand imports the heavy parts (jax, OpenCV, matplotlib)
 only when it runs, so ``--help`` is fast. :func:`main` turns the errors a user can act on
 (:class:`~jaxlips.errors.JaxlipsError`, the one error root, and ``OSError``) into a one-line
-message and exit status 2, with no traceback.
+message and exit status 2, with no traceback. Every subcommand runs with the persistent XLA
+compilation cache of :mod:`jaxlips.xla_cache` (``JAXLIPS_XLA_CACHE=off`` turns it off).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import os
 import sys
 from collections.abc import Sequence
 
+from jaxlips import xla_cache
 from jaxlips.cli import demo, extract, fit, fit_many, niftysim, simulate
 from jaxlips.cli.help_text import tidy
 from jaxlips.errors import JaxlipsError
@@ -55,6 +57,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     _quiet_opencv()  # building the parsers may have imported cv2
     args = parser.parse_args(argv)
+    xla_cache.enable()  # compiled programs kept for the next run (jaxlips.xla_cache), before jax is imported
     try:
         return int(args.func(args) or 0)
     except (JaxlipsError, OSError) as exc:
