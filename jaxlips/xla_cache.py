@@ -9,7 +9,9 @@ imported), so that a user's second fit of a clip, or any run with the same shape
 rerun with other values), loads instead of compiling. Measured here (2-vCPU VM,
 ``benchmarks/bench_xla_cache.py``: cache off, empty, filled, side by side): ``jaxlips demo`` 62.7 /
 68.3 / 48.4 s and 69.2 / 66.7 / 53.9 s (0.77–0.78x filled); the README's TaL fit (``--from 0
---duration 0.45``, no video) 83.5 / 82.4 / 61.0 s (0.73x); the filled cache held 1 MB.
+--duration 0.45``, no video) 83.5 / 82.4 / 61.0 s (0.73x); the filled cache held 1 MB. ``jaxlips simulate``
+gains nothing: its simulation compiles in under a second (1 s of paper ``single``: 7.5 / 7.5 / 6.3 s and
+7.7 / 7.7 / 7.4 s), below JAX's floor.
 
 Where: ``$JAXLIPS_XLA_CACHE`` if set, else ``$XDG_CACHE_HOME/jaxlips/xla`` (default
 ``~/.cache/jaxlips/xla``), a folder only its owner can read or write (JAX runs what it loads from

@@ -106,12 +106,17 @@ def rollout(
     *,
     extra_steps: int = 0,
     progress: bool = False,
+    first_frame: Array | int = 0,
 ) -> tuple[DynamicsState, Any]:
-    """Run ``n_frames · steps_per_frame (+ extra_steps)`` steps from ``state``, step indices from 0.
+    """Run ``n_frames · steps_per_frame (+ extra_steps)`` steps from ``state``, frames numbered from
+    ``first_frame`` (an int or a traced int32: a run continued in parts, one compiled program for
+    every part) and steps from ``first_frame · steps_per_frame``.
 
     ``save(state, k)`` gives frame k's output after its last step (stacked over frames, a leading
     axis F). ``extra_steps`` more steps run after the last frame, unsaved. ``progress`` reports the
-    frame count on stderr. Returns (final state, saved outputs).
+    frame count on stderr from inside the program (a host callback: JAX's persistent compilation
+    cache does not keep such programs; :func:`jaxlips.lips.simulate.simulate` reports between parts
+    instead). Returns (final state, saved outputs).
     """
 
     def frame(s: DynamicsState, k):
@@ -120,8 +125,9 @@ def rollout(
             jax.debug.callback(report_frame, k, n_frames, ordered=True)
         return s, save(s, k)
 
-    state, saved = jax.lax.scan(frame, state, jnp.arange(n_frames, dtype=jnp.int32))
+    frames = jnp.asarray(first_frame, jnp.int32) + jnp.arange(n_frames, dtype=jnp.int32)
+    state, saved = jax.lax.scan(frame, state, frames)
     if extra_steps:
-        first = n_frames * steps_per_frame
+        first = (jnp.asarray(first_frame, jnp.int32) + n_frames) * steps_per_frame
         state, _ = jax.lax.scan(lambda c, n: (step(c, n), None), state, first + jnp.arange(extra_steps, dtype=jnp.int32))
     return state, saved

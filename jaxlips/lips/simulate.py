@@ -18,6 +18,7 @@ damage first relaxes (re-forming), then the breaking applies: d_n = max(heal(d_{
 from __future__ import annotations
 
 import math
+import sys
 from typing import NamedTuple
 
 import equinox as eqx
@@ -91,8 +92,8 @@ class _Aux(NamedTuple):
     stretch: Array  # (S,) the layer's stretch λ, low-pass filtered (what breaks the layer)
 
 
-@eqx.filter_jit
-def _run(scene: Scene, n_frames: int, spf: int, hard: bool, progress: bool = False):
+def _integrator(scene: Scene, hard: bool):
+    """The scene's ``init``, ``step`` and per-frame ``save`` (traced into the callers' programs)."""
     model = scene.model
     dt = model.dt
     dtype = model.dtype
@@ -109,6 +110,7 @@ def _run(scene: Scene, n_frames: int, spf: int, hard: bool, progress: bool = Fal
     contact = scene.contact
     k_contact = contact_stiffness(mass, contact, dt)
     follow = -jnp.expm1(-dt / scene.break_filter_time)  # 1 − exp(−Δt/T_f): 1 (no filter) at T_f = 0
+    spf = scene.steps_per_frame
 
     def threshold(t):
         return break_threshold(glue, scene.moisture.stickiness_at(t, hard=hard), scene.lambda_max)
@@ -147,15 +149,46 @@ def _run(scene: Scene, n_frames: int, spf: int, hard: bool, progress: bool = Fal
         m = scene.moisture.at(t_end, hard=hard)
         return s.u.T, s.aux.damage, s.aux.excess, jnp.broadcast_to(m, s.aux.damage.shape), threshold(t_end)
 
+    return init, step, save
+
+
+@eqx.filter_jit
+def _start(scene: Scene):
+    """The state at rest: no displacement, the initial damage, no stretch yet."""
+    init, _, _ = _integrator(scene, False)
     d0 = scene.initial_damage
-    state = init(jnp.zeros((3, model.num_nodes), dtype), _Aux(d0, jnp.full_like(d0, -jnp.inf), jnp.ones_like(d0)))
-    state, (u, damage, excess, moist, thr) = rollout(step, state, n_frames, spf, save, progress=progress)
-    time = origin + (jnp.arange(1, n_frames + 1) * spf).astype(dtype) * dt
+    return init(jnp.zeros((3, scene.model.num_nodes), scene.model.dtype),
+                _Aux(d0, jnp.full_like(d0, -jnp.inf), jnp.ones_like(d0)))
+
+
+@eqx.filter_jit
+def _frames(scene: Scene, state, first: Array, n_frames: int, hard: bool):
+    """``n_frames`` frames from ``state``, numbered from ``first`` (traced: every part of a run in
+    parts is the same program): (state after them, the saved frames)."""
+    _, step, save = _integrator(scene, hard)
+    return rollout(step, state, n_frames, scene.steps_per_frame, save, first_frame=first)
+
+
+@eqx.filter_jit
+def _trajectory(scene: Scene, state, saved, n_frames: int) -> SceneTrajectory:
+    """The run's first ``n_frames`` saved frames as a :class:`SceneTrajectory` (a bad step in the
+    frames beyond them, a run in parts' last padding, is not reported)."""
+    u, damage, excess, moist, thr = (x[:n_frames] for x in saved)
+    dt = scene.model.dt
+    origin = scene.time_origin
+    time = origin + (jnp.arange(1, n_frames + 1) * scene.steps_per_frame).astype(scene.model.dtype) * dt
+    bad = jnp.where(state.bad < n_frames * scene.steps_per_frame, state.bad, -1)
     return SceneTrajectory(
         u=u, damage=damage, time=time, gap=contour_gap(scene, u), moisture=moist, threshold=thr,
-        max_stretch=excess, first_nonfinite_step=state.bad, nodes=model.nodes, initial_damage=d0,
+        max_stretch=excess, first_nonfinite_step=bad, nodes=scene.model.nodes, initial_damage=scene.initial_damage,
         origin=origin,
     )
+
+
+#: :func:`simulate` with ``progress`` runs in this many parts at most (one compiled program for all of
+#: them, the last padded to the same length), reporting after each: a report from inside the program
+#: (a host callback) would keep JAX's persistent compilation cache from storing it.
+PROGRESS_PARTS = 10
 
 
 def simulate(
@@ -177,7 +210,8 @@ def simulate(
         hard: override ``scene.hard`` (hard-switch damage, exact moisture clamp).
         check_finite: raise :class:`~jaxlips.errors.SimulationError` on NaN/inf (skipped under
             transformations).
-        progress: print "simulated frame k/n" on stderr about every tenth of the run.
+        progress: print "simulated frame k/n" on stderr about every tenth of the run (the run in
+            :data:`PROGRESS_PARTS` parts, one compiled program; not under a transformation).
 
     Memory grows only with the saved frames; ``lax.scan`` over frames, inner scan over the
     ``scene.steps_per_frame`` steps of a frame.
@@ -196,7 +230,20 @@ def simulate(
     n_frames = int(n_frames)
     if n_frames < 1:
         raise ValueError(f"n_frames must be >= 1, got {n_frames}")
-    traj = _run(scene, n_frames, scene.steps_per_frame, scene.hard if hard is None else bool(hard), bool(progress))
+    hard = scene.hard if hard is None else bool(hard)
+    state = _start(scene)
+    if not progress:
+        state, saved = _frames(scene, state, jnp.asarray(0, jnp.int32), n_frames, hard)
+    else:
+        part = -(-n_frames // PROGRESS_PARTS)
+        parts = []
+        for i in range(-(-n_frames // part)):
+            state, out = _frames(scene, state, jnp.asarray(i * part, jnp.int32), part, hard)
+            parts.append(out)
+            jax.block_until_ready(out)
+            print(f"  simulated frame {min((i + 1) * part, n_frames)}/{n_frames}", file=sys.stderr, flush=True)
+        saved = jax.tree.map(lambda *xs: jnp.concatenate(xs), *parts) if len(parts) > 1 else parts[0]
+    traj = _trajectory(scene, state, saved, n_frames)
     if check_finite:
         try:
             bad = int(traj.first_nonfinite_step)

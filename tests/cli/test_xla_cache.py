@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from jaxlips import xla_cache
@@ -42,31 +43,32 @@ def test_enable_keeps_a_process_s_own_cache_and_refuses_a_folder_others_may_writ
     assert xla_cache.enable() is None and "JAX_COMPILATION_CACHE_DIR" not in os.environ
 
 
-def _niftysim(model, tmp_path, env, name):
-    cmd = [sys.executable, "-m", "jaxlips.cli", "niftysim", str(model), "--out", str(tmp_path / f"{name}.txt")]
+def _simulate(tmp_path, env, name):
+    cmd = [sys.executable, "-m", "jaxlips.cli", "simulate", "nonsticky", "--resolution", "coarse", "--duration", "0.05",
+           "--out", str(tmp_path / name)]
     done = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
     return done.stderr
 
 
-def test_a_second_run_loads_the_simulation_from_the_cache(shared, tmp_path):
-    """NiftySim's cube (its simulation compiles in ~0.8 s here, under JAX's 1 s floor for writing an
-    entry: the floor is lowered for the test). ``jaxlips simulate`` reports its progress from inside
-    its program (a host callback), which JAX does not cache; ``jaxlips fit``'s programs have none."""
-    model = shared("reference", "niftysim", "models", "cubehex10.xml")
+def test_a_second_run_loads_the_simulation_from_the_cache(tmp_path):
+    """``jaxlips simulate`` (its progress reported between the parts of the run, not from inside the
+    program: JAX does not cache a program with a host callback). JAX writes only programs that took
+    1 s to compile; the floor is lowered for the test."""
     env = {k: v for k, v in os.environ.items() if k not in ("JAX_COMPILATION_CACHE_DIR", "JAXLIPS_XLA_CACHE")}
     env.update(XDG_CACHE_HOME=str(tmp_path / "xdg"), JAX_LOG_COMPILES="1", JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")
-    err = _niftysim(model, tmp_path, env, "first")
+    err = _simulate(tmp_path, env, "first")
     folder = tmp_path / "xdg" / "jaxlips" / "xla"
     assert stat.S_IMODE(folder.stat().st_mode) & 0o077 == 0, oct(folder.stat().st_mode)  # the owner's only
     entries = sorted(p.name for p in folder.iterdir())
-    assert any(n.startswith("jit__simulate") for n in entries), entries
-    assert "Persistent compilation cache hit for 'jit__simulate'" not in err
-    err = _niftysim(model, tmp_path, env, "second")
-    assert "Persistent compilation cache hit for 'jit__simulate'" in err, err[-2000:]
-    assert (tmp_path / "first.txt").read_text() == (tmp_path / "second.txt").read_text()
+    assert any(n.startswith("jit__frames") for n in entries), entries
+    assert "Persistent compilation cache hit for 'jit__frames'" not in err
+    err = _simulate(tmp_path, env, "second")
+    assert "Persistent compilation cache hit for 'jit__frames'" in err, err[-2000:]
+    a, b = (np.load(tmp_path / n / "nonsticky.npz") for n in ("first", "second"))
+    assert set(a.files) == set(b.files) and all(np.array_equal(a[k], b[k]) for k in a.files)
     env["JAXLIPS_XLA_CACHE"] = "off"
-    err = _niftysim(model, tmp_path, env, "off")
+    err = _simulate(tmp_path, env, "off")
     assert "Persistent compilation cache hit" not in err
 
 

@@ -356,3 +356,21 @@ def test_the_double_preset_holds_its_bridge_to_frames_40_to_50(resolution):
     # the area over the merge frame and the next, as the freed lips spring apart (measured on the
     # coarse mesh: 0.039 → 0.138 → 0.170 W², paper 0.022 → 0.080 → 0.147)
     assert a[merge + 1] - a[merge - 1] > 2 * rest(da, (merge - 1, merge)), a
+
+
+def test_a_run_reported_in_parts_is_the_run_in_one(coarse, capsys):
+    """simulate(progress=True) runs in parts (jaxlips.lips.simulate.PROGRESS_PARTS, the last padded to
+    the others' length and cut): the same numbers to the bit as one run, every frame reported."""
+    from jaxlips.lips.simulate import PROGRESS_PARTS
+
+    scene, _ = scenario_scene("single", coarse)
+    n = 23  # parts of 3 frames: 8 parts, one frame of padding
+    one = simulate(scene, n_frames=n)
+    capsys.readouterr()
+    parts = simulate(scene, n_frames=n, progress=True)
+    lines = [ln.strip() for ln in capsys.readouterr().err.splitlines() if "simulated frame" in ln]
+    assert lines[-1] == f"simulated frame {n}/{n}" and 1 < len(lines) <= PROGRESS_PARTS, lines
+    for k in ("u", "damage", "time", "gap", "moisture", "threshold", "max_stretch"):
+        a, b = np.asarray(getattr(one, k)), np.asarray(getattr(parts, k))
+        assert a.shape == b.shape and a.shape[0] == n and np.array_equal(a, b), k
+    assert int(one.first_nonfinite_step) == int(parts.first_nonfinite_step) == -1
