@@ -38,6 +38,7 @@ from jaxlips.lips.parameters import PARAMETER_INFO, base_name, flat_names, is_po
 
 from .covariance import DEFAULT_METHOD, METHODS, standard_errors
 from .errors import FitError
+from .identifiability import NO_EFFECT
 from .jacobian import residuals_and_jacobian
 from .problem import FitProblem, loss as point_loss, residuals, simulated_curves, start_values, unknowns, values_of
 from .result import FitResult
@@ -54,6 +55,10 @@ DEFAULT_STARTS = 3
 #: (:func:`fit` runs it once): far below the fit's tolerance of 1e-3, above float round-off of a value
 #: sent through its natural units and back.
 SAME_START = 1e-6
+#: :func:`_lm_runs`: start losses this close (relative) count as the same start for a run whose
+#: differing unknowns had no effect (their end's Jacobian columns below
+#: :data:`fitting.identifiability.NO_EFFECT` of the largest, as the summary's "no effect" says)
+IDLE_LOSS = 1e-9
 #: σ (frames) of the coarse stage's smoothing of the curves over time (see :func:`fit`)
 DEFAULT_BLUR = 2.0
 #: σ (frames) of the stages between the coarse one and the curves as measured, for the hard switch's
@@ -96,18 +101,34 @@ def _lm_runs(problem, candidates, solver, max_steps, n_search, progress, history
     deterministic, so its run would repeat the earlier one. Such twins came from the search's
     candidates and their realigned copies (an aligned candidate realigned onto itself; measured on the
     README's TaL fit, 4 of its 12 LM runs, with the refine stages' runs of those), and come from runs
-    of a stage that end at the same point, refined in the next stage."""
+    of a stage that end at the same point, refined in the next stage.
+
+    Nor is a candidate that differs from an earlier run's start only in unknowns that had no effect on
+    that run: the same start loss (within :data:`IDLE_LOSS`), and those unknowns' columns of its end's
+    Jacobian nil (:data:`~fitting.identifiability.NO_EFFECT`) (the saliva broken from its start, or never broken, in the window). LM moves only the
+    unknowns that act, so its run would repeat the earlier one with those left where they started,
+    at the same loss. Measured on tal80dlc 048_aud's first opening (``jaxlips fit … --box auto
+    --no-nonsticky --no-systematic``, side by side on one core each), where glue strength and
+    evaporation rate do not act (the summary says "no effect"): 182 iterations, 369 simulations,
+    166.5 s before, 117, 258 and 114.3 s with this rule, to the same end (loss 4.612, every value the
+    same)."""
     runs, tried = [], []
     for k, (y_start, start_loss) in enumerate(candidates):
         flat = np.concatenate([np.ravel(np.asarray(v, np.float64)) for v in jax.tree_util.tree_leaves(y_start)])
-        twin = next((j for j, f in tried if f.shape == flat.shape and np.max(np.abs(f - flat), initial=0.0) <= SAME_START),
+        twin = next((j for j, f, _, _ in tried if f.shape == flat.shape and np.max(np.abs(f - flat), initial=0.0) <= SAME_START),
                     None)
         if twin is not None:
             if progress is True:
                 print(f"  (start {k + 1}/{len(candidates)}: the same point as start {twin + 1}, not run again)",
                       file=sys.stderr, flush=True)
             continue
-        tried.append((k, flat))
+        idle = _idle_twin(flat, start_loss, tried, y_start)
+        if idle is not None:
+            if progress is True:
+                print(f"  (start {k + 1}/{len(candidates)}: start {idle[0] + 1} but for {', '.join(idle[1])}, which had "
+                      "no effect on its run: not run again)", file=sys.stderr, flush=True)
+            continue
+        tried.append((k, flat, start_loss, None))
         bound = (give_up_ratio or math.inf) * min((r["loss"] for r in runs), default=math.inf)
 
         history = history_of.new()
@@ -137,9 +158,28 @@ def _lm_runs(problem, candidates, solver, max_steps, n_search, progress, history
             continue
         runs.append(dict(sol=sol, y=y, res=res, jac=jac, history=history, start=values_of(y_start), index=k,
                          loss=0.5 * float(np.sum(np.asarray(res, np.float64) ** 2))))
+        tried[-1] = (k, flat, start_loss, np.asarray(jac))
     if not runs:
         raise FitError("the fit diverged from every start (parameters or residuals became non-finite)")
     return runs
+
+
+def _idle_twin(flat, start_loss, tried, y_start):
+    """(index, names) of an earlier run whose start ``flat`` differs from only in unknowns that had no
+    effect on it (see :func:`_lm_runs`), or None."""
+    if not math.isfinite(start_loss):
+        return None
+    names = flat_names(y_start)
+    for j, f, loss, jac in tried:
+        if jac is None or f.shape != flat.shape or jac.shape[1] != flat.shape[0]:
+            continue
+        if not abs(loss - start_loss) <= IDLE_LOSS * abs(loss):
+            continue
+        differ = np.abs(f - flat) > SAME_START
+        norms = np.linalg.norm(np.asarray(jac, np.float64), axis=0)
+        if differ.any() and np.all(norms[differ] <= NO_EFFECT * max(float(norms.max()), 1e-300)):
+            return j, [n for n, d in zip(names, differ) if d]
+    return None
 
 
 def _linearised(y, problem):

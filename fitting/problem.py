@@ -45,7 +45,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array
 
-from jaxlips.lips.constants import VISIBLE_GAP
+from jaxlips.lips.constants import GLUE_STRENGTH, VISIBLE_GAP
 from jaxlips.lips.activation import second_differences
 from jaxlips.lips.glue_profile import PROFILE_SMOOTHNESS, profile_penalty, profile_penalty_rows
 from jaxlips.lips.parameters import PARAMETER_INFO, LipParameters, base_name
@@ -94,8 +94,9 @@ DEFAULT_NAMES = ("glue_strength", "evaporation_rate", "onset", "muscle_gain")
 #: ``rise`` (from the presets' 0.25 s), a nuisance as the onset and the gain are.
 VIDEO_NAMES = DEFAULT_NAMES + ("rise",)
 #: Start values of positive parameters whose scene value is not positive (the presets have no
-#: evaporation): 100 /s, moisture gone from the paper's M0 = 100 in 1 s (the TaL clip fitted ~180 /s).
-DEFAULT_START = {"evaporation_rate": 100.0}
+#: evaporation): 100 /s, moisture gone from the paper's M0 = 100 in 1 s (the TaL clip fitted ~180 /s);
+#: the paper's glue strength (the ``nonsticky`` preset has none: fitted there, it starts at this).
+DEFAULT_START = {"evaporation_rate": 100.0, "glue_strength": GLUE_STRENGTH}
 
 
 def fit_scene(scenario: str, mesh, *, fps: float, dtype=jnp.float32, rise: float = OPENING_RISE,

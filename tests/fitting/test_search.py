@@ -180,3 +180,24 @@ def test_a_start_a_round_off_from_an_earlier_one_is_not_run_again(problem, capsy
     ends = result.extra["lm_starts"]
     assert len(ends) == 2 and ends[0]["start"] != ends[1]["start"]
     assert "start 2/3: the same point as start 1, not run again" in capsys.readouterr().err
+
+
+def test_a_start_that_differs_only_in_what_had_no_effect_is_not_run_again(capsys):
+    """On a mouth whose saliva starts broken (the nonsticky preset, broken by the event law of a video's
+    fit), glue strength and evaporation rate do nothing: the search's three best points differ in
+    those only, at one loss. LM runs once (the gain alone moves), and the other two are not run again,
+    which the progress says. (Under the smooth damage they act a little, through the re-forming where
+    the lips touch: columns 3e-6 and 9e-6 of the gain's, and every start runs.)"""
+    sv = fitting.synthetic_video(scenario="nonsticky", duration=0.3)
+    scene = fitting.fit_scene("nonsticky", jaxlips.mouth_mesh("coarse"), fps=60, event=True)
+    problem = fitting.make_problem(scene, sv.target, ("glue_strength", "evaporation_rate", "muscle_gain"))
+    start = {"glue_strength": 0.08, "evaporation_rate": 100.0, "muscle_gain": 60.0}
+    result = fitting.fit(problem, start, max_steps=4, starts=3, blur=0.0, progress=True)
+    err = capsys.readouterr().err
+    assert len(result.extra.get("lm_starts", [None])) == 1, result.extra.get("lm_starts")  # recorded when several
+    for k in (2, 3):
+        assert (f"start {k}/3: start 1 but for glue_strength, evaporation_rate, which had no effect on its run: "
+                "not run again") in err, err[-1500:]
+    assert result.values["muscle_gain"] != pytest.approx(60.0, rel=1e-3)  # the gain was fitted
+    jac = np.asarray(result.jacobian)
+    assert not jac[:, :2].any() and jac[:, 2].any()
