@@ -245,6 +245,7 @@ def fit(
     realign: Callable[[dict[str, float]], dict[str, float]] | None = None,
     polish: bool = False,
     broyden: int = 0,
+    also: tuple[dict[str, float], ...] = (),
 ) -> FitResult:
     """Fit ``problem.names`` by Levenberg–Marquardt; ``start`` (natural values by name) defaults to
     the scene's values (:func:`~fitting.problem.start_values`).
@@ -316,6 +317,10 @@ def fit(
     (with it, five of six pairs within 5 % where two were; a scan along the valley's direction after
     it was tried there and not kept: it lowered the loss of three misses, not their errors).
 
+    ``also``: further LM starts (natural values by name over ``start``'s), run after the search's
+    (:func:`fit_clip`: a late first opening searched at a moist start also runs from the default
+    evaporation, where the lips are dry by then).
+
     ``broyden``: Broyden updates of the Jacobian between true ones in each LM run
     (:func:`fitting.solver.least_squares`; 0: a forward-mode Jacobian at every accepted step).
 
@@ -368,6 +373,13 @@ def fit(
             pars = _brief(values_of(candidates[0][0]))
             print(f"  start search: best of {n_search} simulations  loss {candidates[0][1]:.6e}  {pars}",
                   file=sys.stderr, flush=True)
+    for extra in also:  # further LM starts, after the search's (see the docstring)
+        y_extra = unknowns(problem, {**values_of(y0), **extra}, jax.tree_util.tree_leaves(y0)[0].dtype)
+        candidates = candidates + [(y_extra, 0.5 * float(np.sum(np.asarray(residuals(y_extra, coarse), np.float64) ** 2)))]
+        n_search += 1
+        if progress is True:
+            print(f"  also a start at {_brief(values_of(y_extra))} (loss {candidates[-1][1]:.6e})", file=sys.stderr,
+                  flush=True)
     if coarse is not problem and progress is True:
         print(f"  coarse stage: the curves smoothed over {blur:g} frames (the loss's small local minima "
               "smoothed away)", file=sys.stderr, flush=True)
@@ -607,7 +619,8 @@ def fit_clip(
     from .problem import OPENING_RISE, VIDEO_NAMES, fit_scene, make_problem
     from .synthetic import synthetic_video
     from .target import Target
-    from .window import ORIGIN_MARGIN, aligned_onset, onset_realignment, opening_window, simulation_origin
+    from .window import (MOISTURE_LEFT, ORIGIN_MARGIN, aligned_onset, evaporation_start, onset_realignment,
+                         opening_window, simulation_origin)
 
     if out is not None:
         out = Path(out)
@@ -740,6 +753,15 @@ def fit_clip(
     problem = make_problem(scene, target, names, **shape)
     given_onset = "onset" in start
     start = {**start_values(problem), **start}
+    dry = ()  # the default evaporation as a further LM start where the search starts moist
+    if "evaporation_rate" in problem.names and source is not None and "evaporation_rate" not in user_start:
+        m0 = float(scene.parameters(("initial_moisture",)).values()["initial_moisture"])
+        phi = evaporation_start(target, m0, start["evaporation_rate"])
+        if phi < start["evaporation_rate"]:
+            dry = ({"evaporation_rate": start["evaporation_rate"]},)
+            start["evaporation_rate"] = phi
+            _say(progress, f"start evaporation rate {phi:.3g} /s: {MOISTURE_LEFT:.0%} of the moisture left at the "
+                 f"video's first opening (M(t) = M0 - phi t on the clip's clock); LM also from {dry[0]['evaporation_rate']:g} /s")
     if "onset" in problem.names and source is not None and not given_onset:
         start["onset"] = aligned_onset(problem, start, target)
         _say(progress, f"start onset {start['onset']:.3f} s: the model's first opening on the video's")
@@ -754,9 +776,15 @@ def fit_clip(
     realign = None
     if "onset" in problem.names and source is not None and not given_onset:
         realign = onset_realignment(problem, target, origin)  # the search's grid points, each at its own onset
+    also = []
+    for d in dry if search else ():
+        try:  # at its own onset, as the search's points are
+            also.append(realign({**start, **d}) if realign is not None else {**start, **d})
+        except FitError:
+            also.append({**start, **d})
     result = fit(problem, start, max_steps=max_steps, search=search, progress=progress,
                  covariance_method=stderr_method, starts=starts, refine=REFINE_BLURS if event else (),
-                 realign=realign, polish=event and search, **tol)
+                 realign=realign, polish=event and search, also=also, **tol)
     if systematic and measure is not None and not glue_profile:
         from .systematic import PHASES, add_systematic
 

@@ -12,6 +12,8 @@ rule (moved here from the research notebook, where it was tuned on the TaL and G
 * :func:`aligned_onset`: the muscles' onset that puts the model's first opening on the video's: one
   simulation from onset 0 tells how long the model takes to open, and the onset is the video's
   opening time less that delay.
+* :func:`evaporation_start`: the evaporation rate a fit starts from, low enough that the lips are not
+  dry by the video's first opening (the moisture runs on the clip's clock).
 * :func:`simulation_origin`: where the fit's simulation starts at rest — :data:`ORIGIN_MARGIN` s
   before the start onset (the muscles are off before it, so a mouth at rest there is the mouth the
   clip shows), not later than the window's first frame. All times are the clip's (0 at its first
@@ -33,6 +35,7 @@ from .target import Target
 __all__ = [
     "REST_FRAMES", "OPEN_FRAMES", "MIN_WIDTH", "LEAD", "MAX_DURATION", "is_open", "first_opening",
     "opening_window", "aligned_onset", "onset_realignment", "ORIGIN_MARGIN", "simulation_origin",
+    "MOISTURE_LEFT", "evaporation_start",
 ]
 
 #: closed frames required before an opening counts as the first (the mouth at rest)
@@ -50,6 +53,9 @@ LEAD = 0.15
 #: true 60 /s, with a first version of the event law: 55 ± 73 /s from a 0.45 s window; 54.5 ± 8.3 from
 #: the whole 1 s clip with the measurement's systematic term; benchmarks/preset_recovery.py)
 MAX_DURATION = 1.0
+#: :func:`evaporation_start`: the share of the initial moisture a fit's start has used up by the
+#: video's first opening, at most
+MOISTURE_LEFT = 0.5
 #: seconds the fit's simulation starts before the start onset (the fit may move the onset earlier by
 #: this much before the model starts with its muscles already pulling)
 ORIGIN_MARGIN = 0.2
@@ -111,6 +117,38 @@ def aligned_onset(problem: FitProblem, values: dict[str, float], target: Target,
     if not opened.any():
         raise FitError(f"{target.source or 'the video'}: no frame wider than {MIN_WIDTH} W to align the onset to")
     return float(target.t[np.argmax(opened)]) - delay
+
+
+def evaporation_start(target: Target, initial_moisture: float, default: float) -> float:
+    """The evaporation rate (1/s) a fit of ``target`` starts from: ``default``, or less where that
+    would have used up the moisture before the video's first opening: at most :data:`MOISTURE_LEFT`
+    of ``initial_moisture`` gone by the clip time of its first open frame (M(t) = M₀ − φt runs on the
+    clip's clock, from its first frame).
+
+    Why: most openings of real clips come late (tal80dlc and GRID: the first opening starts after
+    0.5 s in 69 of 93 clips, after 1 s in 55); at the default 100 /s a mouth whose first opening is
+    after 1 s has no moisture left, its saliva then breaks at once or never whatever the glue, the
+    start search's grid compares pairs that all look alike and the fit ends with both saliva
+    parameters without effect (tal80dlc 048_aud, first opening at 2.11 s: glue 0.036 and
+    evaporation 100 /s "no effect at all", loss 4.612; from this rule's 24 /s: loss 2.929, the
+    saliva acting, the product glue · φ^−0.29 fixed within 18 %). Measured on eleven late tal80dlc
+    first openings and five late GRID ones (``jaxlips fit CLIP --box auto --no-nonsticky
+    --no-systematic``, this start against 100 /s, side by side): the search's best point lower on all
+    sixteen; the fit's loss lower on nine tal80dlc clips (0.33–0.95x; 051_aud 1.06x, 076_aud 1.01x)
+    and the five whose saliva had ended without effect now acting; higher on the four GRID clips fitted
+    (sbia1a 1.47x, lbax4n 1.88x, lbbc2a 1.38x, lwbsza 1.05x: 25 fps, 45 px mouths, where the dry
+    mouth's fit, saliva without effect at φ up to 810 /s, had the lower loss). So
+    :func:`fitting.fit_clip` also runs LM from the default evaporation rate after the search's starts
+    (``fit(also=…)``). With it (the same command): sbia1a 2.117 (below both: 3.303 without it, 2.239
+    from the default alone), lbax4n 0.601 (0.946; 0.502), lbbc2a 0.551, lwbsza 0.317, and tal80dlc
+    042, 051 and 065 as without it (2.535, 2.067, 0.762)."""
+    opened = is_open(target.count, target.values[1])
+    if not opened.any():
+        return float(default)
+    t_open = float(target.t[np.argmax(opened)])
+    if not (t_open > 0 and initial_moisture > 0):
+        return float(default)
+    return float(min(default, MOISTURE_LEFT * initial_moisture / t_open))
 
 
 def onset_realignment(problem: FitProblem, target: Target, origin: float):

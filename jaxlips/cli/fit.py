@@ -24,7 +24,8 @@ __all__ = ["add_parser", "run_fit", "add_fit_options", "clip_options"]
 
 #: the start values a fit uses when none is given (fitting.problem, written out so that the parser
 #: is built without importing jax; a test checks they agree)
-HELP_START = "glue_strength 0.08, evaporation_rate 100 /s, muscle_gain 80 m/s^2, onset: aligned to the first opening (s), rise 0.25 s (a video)"
+HELP_START = ("glue_strength 0.08, evaporation_rate 100 /s (a video first opening after 0.5 s: less, half of the moisture "
+              "left there), muscle_gain 80 m/s^2, onset: aligned to the first opening (s), rise 0.25 s (a video)")
 
 
 def add_fit_options(p: argparse.ArgumentParser, *, corpus: bool = False) -> None:

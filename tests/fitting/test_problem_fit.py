@@ -360,6 +360,27 @@ def test_a_window_late_in_a_clip_is_simulated_on_the_clips_clock(mesh):
         make_problem(scene, target, names, origin=0.35)
 
 
+def test_a_late_first_opening_starts_the_fit_with_moisture_left():
+    """The moisture runs on the clip's clock (M = M0 - phi t): a first opening at 2.1 s starts the
+    evaporation rate where half of M0 is left there, 50 / 2.1 /s; an opening before 0.5 s keeps the
+    default; no opening keeps it too."""
+    from fitting.window import MOISTURE_LEFT, evaporation_start
+
+    def target(t0, n_closed=5):
+        t = t0 + np.arange(30) / 60.0
+        count = np.r_[np.zeros(n_closed), np.ones(30 - n_closed)]
+        width = np.r_[np.zeros(n_closed), np.full(30 - n_closed, 0.3)]
+        return Target(t=t, values=np.stack([0.01 * count, width, 0.1 * count]), count=count)
+
+    late = target(2.1 - 5 / 60.0)  # first open frame at 2.1 s
+    assert evaporation_start(late, 100.0, 100.0) == pytest.approx(MOISTURE_LEFT * 100.0 / 2.1)
+    assert evaporation_start(late, 100.0, 10.0) == 10.0  # a lower start is kept
+    assert evaporation_start(late, 40.0, 100.0) == pytest.approx(MOISTURE_LEFT * 40.0 / 2.1)
+    assert evaporation_start(target(0.2), 100.0, 100.0) == 100.0  # open at 0.28 s: 50 / 0.28 > 100
+    closed = Target(t=np.arange(30) / 60.0 + 2.0, values=np.zeros((3, 30)) + 1e-3, count=np.zeros(30))
+    assert evaporation_start(closed, 100.0, 100.0) == 100.0
+
+
 def test_the_simulation_starts_before_the_onset_on_the_clips_clock():
     """The origin is ORIGIN_MARGIN before a fitted onset (LM may move it earlier), never after the
     window's first frame, and before 0 when the muscles pulled before the clip began (the mouth was

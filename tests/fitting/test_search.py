@@ -201,3 +201,15 @@ def test_a_start_that_differs_only_in_what_had_no_effect_is_not_run_again(capsys
     assert result.values["muscle_gain"] != pytest.approx(60.0, rel=1e-3)  # the gain was fitted
     jac = np.asarray(result.jacobian)
     assert not jac[:, :2].any() and jac[:, 2].any()
+
+
+def test_further_starts_are_run_after_the_search_s(problem, capsys):
+    """fit(also=...): a further LM start (fit_clip's default evaporation for a late first opening,
+    searched at a moist start) runs after the search's, and its end is among the fit's."""
+    start = {"glue_strength": 0.16, "evaporation_rate": 200.0}
+    result = fitting.fit(problem, start, max_steps=1, starts=1, blur=0.0, progress=True,
+                         also=({"evaporation_rate": 60.0},))
+    ends = result.extra["lm_starts"]
+    assert len(ends) == 2 and ends[1]["start"]["evaporation_rate"] == pytest.approx(60.0)
+    assert ends[1]["start"]["glue_strength"] == pytest.approx(0.16)
+    assert "also a start at glue_strength=0.16, evaporation_rate=60" in capsys.readouterr().err
