@@ -140,8 +140,8 @@ def evaporation_start(target: Target, initial_moisture: float, default: float) -
     mouth's fit, saliva without effect at φ up to 810 /s, had the lower loss). So
     :func:`fitting.fit_clip` also runs LM from the default evaporation rate after the search's starts
     (``fit(also=…)``). With it (the same command): sbia1a 2.117 (below both: 3.303 without it, 2.239
-    from the default alone), lbax4n 0.601 (0.946; 0.502), lbbc2a 0.551, lwbsza 0.317, and tal80dlc
-    042, 051 and 065 as without it (2.535, 2.067, 0.762)."""
+    from the default alone), lbax4n 0.601 (0.946; 0.502), lbbc2a 0.551, lwbsza 0.317, and the eleven
+    tal80dlc fits as without it but 048_aud (2.903 against 2.929)."""
     opened = is_open(target.count, target.values[1])
     if not opened.any():
         return float(default)
