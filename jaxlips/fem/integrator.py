@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array
 
-__all__ = ["DynamicsState", "central_difference", "central_difference_coefficients", "rollout", "report_frame"]
+__all__ = ["DynamicsState", "central_difference", "central_difference_coefficients", "rollout"]
 
 
 class DynamicsState(NamedTuple):
@@ -88,15 +88,6 @@ def central_difference(
     return init, step
 
 
-def report_frame(k, n_frames) -> None:
-    """Host callback: print "simulated frame k/n" on stderr about every tenth of a run."""
-    import sys
-
-    k = int(k) + 1
-    if k == n_frames or k % max(1, n_frames // 10) == 0:
-        print(f"  simulated frame {k}/{n_frames}", file=sys.stderr, flush=True)
-
-
 def rollout(
     step: Callable[[DynamicsState, Array], DynamicsState],
     state: DynamicsState,
@@ -105,7 +96,6 @@ def rollout(
     save: Callable[[DynamicsState, Array], Any],
     *,
     extra_steps: int = 0,
-    progress: bool = False,
     first_frame: Array | int = 0,
 ) -> tuple[DynamicsState, Any]:
     """Run ``n_frames · steps_per_frame (+ extra_steps)`` steps from ``state``, frames numbered from
@@ -113,16 +103,14 @@ def rollout(
     every part) and steps from ``first_frame · steps_per_frame``.
 
     ``save(state, k)`` gives frame k's output after its last step (stacked over frames, a leading
-    axis F). ``extra_steps`` more steps run after the last frame, unsaved. ``progress`` reports the
-    frame count on stderr from inside the program (a host callback: JAX's persistent compilation
-    cache does not keep such programs; :func:`jaxlips.lips.simulate.simulate` reports between parts
-    instead). Returns (final state, saved outputs).
+    axis F). ``extra_steps`` more steps run after the last frame, unsaved. Progress is the caller's
+    to report, between parts (:func:`jaxlips.lips.simulate.simulate`): a report from inside the
+    program (a host callback) would keep JAX's persistent compilation cache from storing it.
+    Returns (final state, saved outputs).
     """
 
     def frame(s: DynamicsState, k):
         s, _ = jax.lax.scan(lambda c, n: (step(c, n), None), s, k * steps_per_frame + jnp.arange(steps_per_frame, dtype=jnp.int32))
-        if progress:
-            jax.debug.callback(report_frame, k, n_frames, ordered=True)
         return s, save(s, k)
 
     frames = jnp.asarray(first_frame, jnp.int32) + jnp.arange(n_frames, dtype=jnp.int32)

@@ -232,17 +232,15 @@ def simulate(
         raise ValueError(f"n_frames must be >= 1, got {n_frames}")
     hard = scene.hard if hard is None else bool(hard)
     state = _start(scene)
-    if not progress:
-        state, saved = _frames(scene, state, jnp.asarray(0, jnp.int32), n_frames, hard)
-    else:
-        part = -(-n_frames // PROGRESS_PARTS)
-        parts = []
-        for i in range(-(-n_frames // part)):
-            state, out = _frames(scene, state, jnp.asarray(i * part, jnp.int32), part, hard)
-            parts.append(out)
+    part = -(-n_frames // PROGRESS_PARTS) if progress else n_frames  # without progress: one part
+    parts = []
+    for i in range(-(-n_frames // part)):
+        state, out = _frames(scene, state, jnp.asarray(i * part, jnp.int32), part, hard)
+        parts.append(out)
+        if progress:
             jax.block_until_ready(out)
             print(f"  simulated frame {min((i + 1) * part, n_frames)}/{n_frames}", file=sys.stderr, flush=True)
-        saved = jax.tree.map(lambda *xs: jnp.concatenate(xs), *parts) if len(parts) > 1 else parts[0]
+    saved = jax.tree.map(lambda *xs: jnp.concatenate(xs), *parts) if len(parts) > 1 else parts[0]
     traj = _trajectory(scene, state, saved, n_frames)
     if check_finite:
         try:
